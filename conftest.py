@@ -1,0 +1,11 @@
+"""Root pytest configuration: keep the suite light on the 2-core machines it runs on."""
+
+import os
+
+os.environ.setdefault("WANDB_MODE", "offline")
+os.environ.setdefault("WANDB_SILENT", "true")
+
+import maeselect  # noqa: E402,F401  (MUJOCO_GL before mujoco)
+import torch  # noqa: E402
+
+torch.set_num_threads(min(2, os.cpu_count() or 1))

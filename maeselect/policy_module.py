@@ -1,0 +1,344 @@
+"""The policy LightningModule: Algorithm 1 of the paper, and the fixed-view baselines.
+
+One module serves every method of Tables 1-3; the method is a configuration of three parts:
+
+===================  ========================  ==================  ===================
+method               observation               decoder             views / selector
+===================  ========================  ==================  ===================
+Diffusion Policy     ResNetObservation         DiffusionDecoder    fixed ``views``
+MAE-Diffusion        MAEContext                DiffusionDecoder    fixed ``views``
+MAE-Encoder          MAEEncoderFeatures        DiffusionDecoder    fixed ``views``
+ACT                  ResNetObservation         ACTDecoder          fixed ``views``
+MAE-ACT              MAEContext                ACTDecoder          fixed ``views``
+MAE-Select           MAEContext                either              ``selector``
+===================  ========================  ==================  ===================
+
+With a selector (MAE-Select), a training step follows Algorithm 1 on a chunk pair (D_t, D_{t+T}):
+
+1. v_t ~ U(V); C_t = g(f(o_t^{v_t}), s_t); L_action(t).
+2. c_hat = softmax(pi_psi(C_t, a_{t:t+T-1})); y = c_hat + sg(onehot(argmax c_hat) - c_hat).
+3. o_{t+T} = y . O_{t+T}; C_{t+T} = g(f(o_{t+T}), s_{t+T}); L_action(t+T).
+4. L_total = L_action(t) + lambda1 L_action(t+T) + lambda2 L_MAE  (Eq. 5; lambda1 = 2, lambda2 = 1).
+
+theta (decoder) and phi (MV-MAE) learn from L_total; psi (selector) enters only L_action(t+T),
+through the straight-through estimator, so it learns from nothing else.
+
+Two stages (paper Sec. 4.3): in stage one only imitation trains: the selector is frozen and the
+second chunk's view is drawn uniformly at random (so both views' contexts are trained before the
+selector starts relying on them). :class:`maeselect.stage.SelectorStage` switches to stage two at
+``stage_two_at * max_epochs`` (default half), and the stage is saved in checkpoints.
+
+Actions and qpos arrive in physical units (the batch contract) and are normalised here by a
+:class:`~maeselect.normalize.Normalizer` filled from the data module's statistics and saved in
+every checkpoint; an EMA copy of the weights is kept for evaluation (Diffusion Policy's schedule).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import lightning as L
+import torch
+from torch import nn
+
+from maeselect.contract import ChunkBatch
+from maeselect.models.decoders.base import ActionDecoder
+from maeselect.models.ema import EMA
+from maeselect.models.observation import ObservationEncoder
+from maeselect.models.selector import ViewSelector, load_balance, select_view, straight_through, usage_entropy
+from maeselect.normalize import Normalizer
+
+ObservationFactory = Callable[[list[str], int, int], ObservationEncoder]
+"""(cameras, image_size, state_dim) -> observation encoder."""
+DecoderFactory = Callable[[int, int, int, int], ActionDecoder]
+"""(context_dim, state_dim, action_dim, chunk_size) -> action decoder."""
+SelectorFactory = Callable[[int, int, int, int], ViewSelector]
+"""(context_dim, action_dim, chunk_size, num_views) -> viewpoint selector."""
+
+
+def to_float(images: torch.Tensor) -> torch.Tensor:
+    """uint8 images (any shape) -> float in [0, 1] on their device (images travel as uint8)."""
+    return images.float().div_(255.0) if images.dtype == torch.uint8 else images
+
+
+class PolicyModule(L.LightningModule):
+    """Trains an action decoder (and, for MAE-Select, a viewpoint selector) on chunk batches.
+
+    Args:
+        observation: the observation encoder (class_path + options; see the table above).
+        decoder: the action decoder (class_path + options).
+        selector: the viewpoint selector; null for the fixed-view baselines.
+        views: the fixed camera subset a baseline sees at every step (e.g. ``[top]`` or
+            ``[top, left]``); must be null with a selector (it chooses among all ``cameras``).
+        cameras, chunk_size, image_size, frame_size, task: linked from the data module.
+        state_dim, action_dim: the robot's qpos and action dimensions (checked against the data).
+        normalization: ``minmax`` (diffusion) or ``meanstd`` (ACT).
+        lambda1, lambda2: weights of L_action(t+T) and L_MAE in L_total.
+        stage_two_at: fraction of max_epochs after which the selector trains.
+        temperature, gumbel, epsilon: selector exploration options (off by default, as the paper).
+        entropy_weight, balance_weight: anti-collapse terms on view usage (off by default).
+        lr, weight_decay, betas, warmup_steps: AdamW with linear warm-up then cosine decay.
+        ema_power, ema_max: EMA schedule; ``use_ema: false`` disables it.
+    """
+
+    def __init__(
+        self,
+        observation: ObservationFactory,
+        decoder: DecoderFactory,
+        selector: SelectorFactory | None = None,
+        views: list[str] | None = None,
+        cameras: list[str] | None = None,
+        chunk_size: int = 100,
+        image_size: int = 96,
+        frame_size: int = 96,
+        task: str | None = None,
+        state_dim: int = 14,
+        action_dim: int = 14,
+        normalization: str = "minmax",
+        lambda1: float = 2.0,
+        lambda2: float = 1.0,
+        stage_two_at: float = 0.5,
+        temperature: float = 1.0,
+        gumbel: bool = False,
+        epsilon: float = 0.0,
+        entropy_weight: float = 0.0,
+        balance_weight: float = 0.0,
+        lr: float = 1e-4,
+        weight_decay: float = 1e-6,
+        betas: tuple[float, float] = (0.95, 0.999),
+        warmup_steps: int = 500,
+        use_ema: bool = True,
+        ema_power: float = 0.75,
+        ema_max: float = 0.9999,
+        val_sample_batches: int = 1,
+    ):
+        super().__init__()
+        self.save_hyperparameters()
+        if not cameras:
+            raise ValueError("model.init_args.cameras is empty: set data.cameras (linked into the model)")
+        self.cameras = list(cameras)
+        if selector is not None and views is not None:
+            raise ValueError("model.init_args.views must be null with a selector: MAE-Select chooses among all cameras")
+        if selector is None and views is None:
+            views = list(cameras)
+        if views is not None:
+            unknown = [v for v in views if v not in self.cameras]
+            if unknown:
+                raise ValueError(f"model.init_args.views {unknown} are not among data.cameras {self.cameras}")
+        self.views = views
+        self.register_buffer("view_ids", torch.tensor([self.cameras.index(v) for v in (views or [])], dtype=torch.long))
+        self.observation = observation(self.cameras, image_size, state_dim)
+        self.decoder = decoder(self.observation.out_dim, state_dim, action_dim, chunk_size)
+        self.selector = (
+            selector(self.observation.out_dim, action_dim, chunk_size, len(self.cameras)) if selector else None
+        )
+        self.normalizer = Normalizer(mode=normalization, dims={"qpos": state_dim, "action": action_dim})
+        self.register_buffer("stage", torch.tensor(1))
+        if self.selector is not None:
+            self.selector.requires_grad_(False)  # stage one: the selector is frozen
+        self.ema = EMA(self.networks(), power=ema_power, max_value=ema_max) if use_ema else None
+        self._view_counts = torch.zeros(len(self.cameras), dtype=torch.long)
+
+    # -- parts ------------------------------------------------------------------------------------
+    def networks(self) -> nn.ModuleList:
+        """The trained networks (observation encoder, decoder, selector) — what EMA averages."""
+        return nn.ModuleList([m for m in (self.observation, self.decoder, self.selector) if m is not None])
+
+    @property
+    def selecting(self) -> bool:
+        return self.selector is not None
+
+    @property
+    def method(self) -> str:
+        """A short label of the configured method (for reports): e.g. ``mae_select/diffusion``."""
+        obs = {"MAEContext": "mae", "MAEEncoderFeatures": "mae_encoder", "ResNetObservation": "resnet"}.get(
+            type(self.observation).__name__, type(self.observation).__name__
+        )
+        dec = type(self.decoder).__name__.replace("Decoder", "").lower()
+        views = "select" if self.selecting else "+".join(self.views)
+        return f"{obs}/{dec}/{views}"
+
+    def set_stage(self, stage: int) -> None:
+        """Stage 1: imitation only, selector frozen. Stage 2: the selector trains as well."""
+        self.stage.fill_(stage)
+        if self.selector is not None:
+            self.selector.requires_grad_(stage >= 2)
+
+    # -- Lightning hooks ----------------------------------------------------------------------------
+    def setup(self, stage: str) -> None:
+        dm = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
+        if dm is None or not hasattr(dm, "spec"):
+            return
+        spec = dm.spec
+        for key in ("state_dim", "action_dim", "chunk_size"):
+            if spec.get(key) is not None and spec[key] != self.hparams[key]:
+                raise ValueError(
+                    f"model.init_args.{key} = {self.hparams[key]} but the data in {dm.hparams.get('data_dir', '?')} "
+                    f"has {key} = {spec[key]}"
+                )
+        if self.selecting and not dm.hparams.get("pairs", True):
+            raise ValueError("MAE-Select trains on chunk pairs: set data.pairs: true")
+        if not bool(self.normalizer.fitted):
+            self.normalizer.load_stats(dm.stats)
+
+    def configure_callbacks(self):
+        if not self.selecting:
+            return []
+        from maeselect.stage import SelectorStage
+
+        return [SelectorStage(self.hparams.stage_two_at)]
+
+    def configure_optimizers(self):
+        params = [p for p in self.networks().parameters()]
+        opt = torch.optim.AdamW(params, lr=self.hparams.lr, weight_decay=self.hparams.weight_decay,
+                                betas=tuple(self.hparams.betas))
+        total = max(1, int(self.trainer.estimated_stepping_batches))
+        warmup = min(self.hparams.warmup_steps, max(1, total // 10))
+
+        def schedule(step: int) -> float:
+            if step < warmup:
+                return (step + 1) / warmup
+            return 0.5 * (1 + math.cos(math.pi * min(1.0, (step - warmup) / max(1, total - warmup))))
+
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, schedule)
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+
+    def on_train_batch_end(self, outputs, batch, batch_idx) -> None:
+        if self.ema is not None:
+            self.ema.update(self.networks())
+
+    def on_train_epoch_start(self) -> None:
+        self._view_counts.zero_()
+
+    def on_train_epoch_end(self) -> None:
+        total = int(self._view_counts.sum())
+        if self.selecting and total:
+            for cam, n in zip(self.cameras, self._view_counts.tolist(), strict=True):
+                self.log(f"train/view_usage/{cam}", n / total, sync_dist=True)
+
+    # -- Algorithm 1 ----------------------------------------------------------------------------------
+    def _normalized(self, batch: ChunkBatch, prefix: str = ""):
+        qpos = self.normalizer.normalize("qpos", batch[prefix + "qpos"].float())
+        actions = self.normalizer.normalize("action", batch[prefix + "actions"].float())
+        return qpos, actions, batch[prefix + "is_pad"].bool()
+
+    def losses(self, batch: ChunkBatch) -> dict[str, torch.Tensor]:
+        """All loss terms of one batch; ``total`` is L_total (Eq. 5) plus any anti-collapse terms."""
+        images = to_float(batch["images"])  # (B, V, 3, H, W)
+        qpos, actions, is_pad = self._normalized(batch)
+        out: dict[str, torch.Tensor] = {}
+        b = images.shape[0]
+        arange = torch.arange(b, device=images.device)
+        if not self.selecting:
+            ids = self.view_ids.expand(b, -1)
+            context = self.observation(images[:, self.view_ids], ids, qpos)
+            out["action"], logs = self.decoder.loss(context, qpos, actions, is_pad)
+            total = out["action"]
+        else:
+            # Step 1: a uniformly drawn view v_t gives C_t and L_action(t).
+            v_t = torch.randint(len(self.cameras), (b,), device=images.device)
+            context = self.observation(images[arange, v_t].unsqueeze(1), v_t[:, None], qpos)
+            out["action"], logs = self.decoder.loss(context, qpos, actions, is_pad)
+            # Step 2: the selector picks the next view from (C_t, a_{t:t+T-1}) via the STE.
+            next_images = to_float(batch["next_images"])
+            next_qpos, next_actions, next_pad = self._normalized(batch, "next_")
+            if int(self.stage) >= 2:
+                logits = self.selector(context, actions)
+                y, probs, choice = straight_through(
+                    logits, temperature=self.hparams.temperature, gumbel=self.hparams.gumbel,
+                    epsilon=self.hparams.epsilon, training=self.training,
+                )
+                # Step 3: o_{t+T} = y . O_{t+T}: the gradient reaches psi through the chosen image.
+                next_view = select_view(y, next_images).unsqueeze(1)
+                if self.hparams.entropy_weight:
+                    out["usage_entropy"] = usage_entropy(probs)
+                if self.hparams.balance_weight:
+                    out["load_balance"] = load_balance(probs, y.detach())
+            else:
+                choice = torch.randint(len(self.cameras), (b,), device=images.device)
+                next_view = next_images[arange, choice].unsqueeze(1)
+            next_context = self.observation(next_view, choice[:, None], next_qpos)
+            out["next_action"], _ = self.decoder.loss(next_context, next_qpos, next_actions, next_pad)
+            total = out["action"] + self.hparams.lambda1 * out["next_action"]
+            if "usage_entropy" in out:  # maximise batch-level view entropy against collapse
+                total = total - self.hparams.entropy_weight * out["usage_entropy"]
+            if "load_balance" in out:
+                total = total + self.hparams.balance_weight * out["load_balance"]
+            out["choice"] = choice.detach()
+        if self.hparams.lambda2:
+            mae = self.observation.mae_loss(images, qpos)
+            if mae is not None:
+                out["mae"] = mae
+                total = total + self.hparams.lambda2 * mae
+        out["total"] = total
+        out.update({f"decoder/{k}": v for k, v in logs.items()})
+        return out
+
+    def training_step(self, batch: ChunkBatch, batch_idx: int) -> torch.Tensor:
+        out = self.losses(batch)
+        if "choice" in out and int(self.stage) >= 2:
+            self._view_counts += torch.bincount(out["choice"].cpu(), minlength=len(self.cameras))
+        bs = batch["images"].shape[0]
+        for k, v in out.items():
+            if k != "choice":
+                self.log(f"train/{k}" if k != "total" else "train/loss", v, batch_size=bs, prog_bar=k == "total")
+        self.log("train/stage", self.stage.float(), batch_size=bs)
+        return out["total"]
+
+    def validation_step(self, batch: ChunkBatch, batch_idx: int) -> None:
+        bs = batch["images"].shape[0]
+        with self.ema_weights():
+            out = self.losses(batch)
+            for k, v in out.items():
+                if k != "choice":
+                    self.log(f"val/{k}" if k != "total" else "val/loss", v, batch_size=bs, sync_dist=True)
+            if batch_idx < self.hparams.val_sample_batches:
+                # Loss does not predict success; the sampled chunk's error is a closer proxy.
+                pred = self.predict_chunk(batch)
+                err = (pred - batch["actions"].float()).abs()
+                keep = ~batch["is_pad"].bool()
+                self.log("val/action_l1", err[keep].mean(), batch_size=bs, sync_dist=True)
+
+    # -- inference ------------------------------------------------------------------------------------
+    def ema_weights(self):
+        """Context manager: evaluate with EMA weights (a no-op without EMA)."""
+        if self.ema is None:
+            import contextlib
+
+            return contextlib.nullcontext()
+        return self.ema.average_parameters(self.networks())
+
+    @torch.no_grad()
+    def predict_chunk(self, batch: ChunkBatch, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Sample an action chunk (B, T, A) in physical units for chunk t of ``batch``.
+
+        Fixed-view methods see their views; MAE-Select sees the first camera of each sample.
+        """
+        images = to_float(batch["images"])
+        b = images.shape[0]
+        ids = self.view_ids.expand(b, -1) if not self.selecting else torch.zeros(b, 1, dtype=torch.long,
+                                                                                  device=images.device)
+        views = images[torch.arange(b, device=images.device)[:, None], ids]
+        qpos = self.normalizer.normalize("qpos", batch["qpos"].float())
+        actions, _ = self.act(views, ids, qpos, generator)
+        return actions
+
+    @torch.no_grad()
+    def act(
+        self, views: torch.Tensor, view_ids: torch.Tensor, qpos: torch.Tensor, generator: torch.Generator | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """One chunk of closed-loop control.
+
+        Args:
+            views: (B, n, 3, H, W) float in [0, 1]; view_ids: (B, n); qpos: (B, S) normalised.
+        Returns:
+            actions (B, T, A) in physical units, and for MAE-Select the next view index (B,) chosen
+            from the context and the predicted chunk (ground truth is not available at run time).
+        """
+        context = self.observation(views, view_ids, qpos)
+        chunk = self.decoder.sample(context, qpos, generator=generator)
+        next_view = None
+        if self.selecting:
+            next_view = self.selector(context, chunk).argmax(-1)
+        return self.normalizer.unnormalize("action", chunk), next_view

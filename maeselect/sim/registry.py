@@ -1,0 +1,28 @@
+"""Task registry: ``make(task_id)`` builds a task by its id. Adding a task is one file plus a line."""
+
+from __future__ import annotations
+
+import importlib
+
+from maeselect.sim.base import Task, TaskError
+
+# task id -> "module:Class"; modules are imported lazily so one broken task does not block others.
+TASKS: dict[str, str] = {
+    "insertion": "maeselect.sim.insertion:InsertionTask",
+    "box_in_cabinet": "maeselect.sim.box_tasks:BoxInCabinetTask",
+    "box_in_bin": "maeselect.sim.box_tasks:BoxInBinTask",
+    "box_in_bin_disturbance": "maeselect.sim.box_tasks:BoxInBinDisturbanceTask",
+}
+
+
+def task_class(task_id: str) -> type[Task]:
+    """The class of ``task_id``; raise :class:`TaskError` listing valid ids when unknown."""
+    if task_id not in TASKS:
+        raise TaskError(f"unknown task {task_id!r}; valid tasks: {sorted(TASKS)}")
+    module, name = TASKS[task_id].split(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def make(task_id: str) -> Task:
+    """Build the task ``task_id``."""
+    return task_class(task_id)()
