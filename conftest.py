@@ -5,7 +5,8 @@ import os
 os.environ.setdefault("WANDB_MODE", "offline")
 os.environ.setdefault("WANDB_SILENT", "true")
 
-import maeselect  # noqa: E402,F401  (MUJOCO_GL before mujoco)
 import torch  # noqa: E402
+
+import maeselect  # noqa: E402,F401  (MUJOCO_GL before mujoco)
 
 torch.set_num_threads(min(2, os.cpu_count() or 1))

@@ -50,8 +50,12 @@ class Normalizer(nn.Module):
         """Fill the buffers from a ``stats.json`` dictionary (validated)."""
         for key in KEYS:
             if key not in stats or not all(k in stats[key] for k in ("mean", "std", "min", "max")):
-                raise ValueError(f"normalisation stats lack {key!r} with mean/std/min/max; got {sorted(stats)}")
-            s = {k: torch.as_tensor(stats[key][k], dtype=torch.float32) for k in ("mean", "std", "min", "max")}
+                raise ValueError(
+                    f"normalisation stats lack {key!r} with mean/std/min/max; got {sorted(stats)}"
+                )
+            s = {
+                k: torch.as_tensor(stats[key][k], dtype=torch.float32) for k in ("mean", "std", "min", "max")
+            }
             if self.mode == "minmax":
                 offset = (s["max"] + s["min"]) / 2
                 scale = (s["max"] - s["min"]) / 2

@@ -2,16 +2,16 @@
 
 One module serves every method of Tables 1-3; the method is a configuration of three parts:
 
-===================  ========================  ==================  ===================
-method               observation               decoder             views / selector
-===================  ========================  ==================  ===================
-Diffusion Policy     ResNetObservation         DiffusionDecoder    fixed ``views``
-MAE-Diffusion        MAEContext                DiffusionDecoder    fixed ``views``
-MAE-Encoder          MAEEncoderFeatures        DiffusionDecoder    fixed ``views``
-ACT                  ResNetObservation         ACTDecoder          fixed ``views``
-MAE-ACT              MAEContext                ACTDecoder          fixed ``views``
-MAE-Select           MAEContext                either              ``selector``
-===================  ========================  ==================  ===================
+====================  ===============  ==================  ===================
+method                observation      decoder             views / selector
+====================  ===============  ==================  ===================
+Diffusion Policy      ``resnet``       DiffusionDecoder    fixed ``views``
+MAE-Diffusion         ``mae_context``  DiffusionDecoder    fixed ``views``
+MAE-Encoder           ``mae_encoder``  DiffusionDecoder    fixed ``views``
+ACT                   ``resnet``       ACTDecoder          fixed ``views``
+MAE-ACT               ``mae_context``  ACTDecoder          fixed ``views``
+MAE-Select            ``mae_context``  either              ``selector``
+====================  ===============  ==================  ===================
 
 With a selector (MAE-Select), a training step follows Algorithm 1 on a chunk pair (D_t, D_{t+T}):
 
@@ -45,16 +45,27 @@ from torch import nn
 from maeselect.contract import ChunkBatch
 from maeselect.models.decoders.base import ActionDecoder
 from maeselect.models.ema import EMA
-from maeselect.models.observation import ObservationEncoder
+from maeselect.models.observation import build_observation
 from maeselect.models.selector import ViewSelector, load_balance, select_view, straight_through, usage_entropy
 from maeselect.normalize import Normalizer
 
-ObservationFactory = Callable[[list[str], int, int], ObservationEncoder]
-"""(cameras, image_size, state_dim) -> observation encoder."""
 DecoderFactory = Callable[[int, int, int, int], ActionDecoder]
 """(context_dim, state_dim, action_dim, chunk_size) -> action decoder."""
 SelectorFactory = Callable[[int, int, int, int], ViewSelector]
 """(context_dim, action_dim, chunk_size, num_views) -> viewpoint selector."""
+
+
+def _demo_seeds(datamodule) -> list[int] | None:
+    """Seeds of the simulated demonstrations behind ``datamodule`` (from its meta.json), if known."""
+    import json
+    from pathlib import Path
+
+    data_dir = getattr(datamodule, "hparams", {}).get("data_dir")
+    meta = Path(data_dir) / "meta.json" if data_dir else None
+    if meta is None or not meta.is_file():
+        return None
+    seeds = json.loads(meta.read_text()).get("seeds")
+    return [int(s) for s in seeds] if seeds is not None else None
 
 
 def to_float(images: torch.Tensor) -> torch.Tensor:
@@ -66,8 +77,12 @@ class PolicyModule(L.LightningModule):
     """Trains an action decoder (and, for MAE-Select, a viewpoint selector) on chunk batches.
 
     Args:
-        observation: the observation encoder (class_path + options; see the table above).
         decoder: the action decoder (class_path + options).
+        observation: ``mae_context`` | ``mae_encoder`` | ``resnet`` (see the table above).
+        mae_ckpt: the MV-MAE pretraining checkpoint (MAE observations); null builds a fresh MV-MAE
+            from ``mvmae`` options (smoke tests and CPU overlays only: it warns).
+        mvmae: MVMAE options when ``mae_ckpt`` is null; resnet: ResNetEncoder options.
+        freeze_mae: keep the MV-MAE fixed (the paper fine-tunes it).
         selector: the viewpoint selector; null for the fixed-view baselines.
         views: the fixed camera subset a baseline sees at every step (e.g. ``[top]`` or
             ``[top, left]``); must be null with a selector (it chooses among all ``cameras``).
@@ -84,8 +99,12 @@ class PolicyModule(L.LightningModule):
 
     def __init__(
         self,
-        observation: ObservationFactory,
         decoder: DecoderFactory,
+        observation: str = "mae_context",
+        mae_ckpt: str | None = None,
+        mvmae: dict | None = None,
+        resnet: dict | None = None,
+        freeze_mae: bool = False,
         selector: SelectorFactory | None = None,
         views: list[str] | None = None,
         cameras: list[str] | None = None,
@@ -119,7 +138,9 @@ class PolicyModule(L.LightningModule):
             raise ValueError("model.init_args.cameras is empty: set data.cameras (linked into the model)")
         self.cameras = list(cameras)
         if selector is not None and views is not None:
-            raise ValueError("model.init_args.views must be null with a selector: MAE-Select chooses among all cameras")
+            raise ValueError(
+                "model.init_args.views must be null with a selector: MAE-Select chooses among all cameras"
+            )
         if selector is None and views is None:
             views = list(cameras)
         if views is not None:
@@ -127,17 +148,24 @@ class PolicyModule(L.LightningModule):
             if unknown:
                 raise ValueError(f"model.init_args.views {unknown} are not among data.cameras {self.cameras}")
         self.views = views
-        self.register_buffer("view_ids", torch.tensor([self.cameras.index(v) for v in (views or [])], dtype=torch.long))
-        self.observation = observation(self.cameras, image_size, state_dim)
+        self.register_buffer(
+            "view_ids", torch.tensor([self.cameras.index(v) for v in (views or [])], dtype=torch.long)
+        )
+        self.observation = build_observation(
+            observation, self.cameras, image_size, state_dim, mae_ckpt=mae_ckpt, mvmae=mvmae, resnet=resnet,
+            freeze_mae=freeze_mae,
+        )
         self.decoder = decoder(self.observation.out_dim, state_dim, action_dim, chunk_size)
         self.selector = (
-            selector(self.observation.out_dim, action_dim, chunk_size, len(self.cameras)) if selector else None
+            selector(self.observation.out_dim, action_dim, chunk_size, len(self.cameras))
+            if selector
+            else None
         )
         self.normalizer = Normalizer(mode=normalization, dims={"qpos": state_dim, "action": action_dim})
         self.register_buffer("stage", torch.tensor(1))
         if self.selector is not None:
             self.selector.requires_grad_(False)  # stage one: the selector is frozen
-        self.ema = EMA(self.networks(), power=ema_power, max_value=ema_max) if use_ema else None
+        self.ema = EMA(self.networks(), power=ema_power, max_decay=ema_max) if use_ema else None
         self._view_counts = torch.zeros(len(self.cameras), dtype=torch.long)
 
     # -- parts ------------------------------------------------------------------------------------
@@ -152,9 +180,7 @@ class PolicyModule(L.LightningModule):
     @property
     def method(self) -> str:
         """A short label of the configured method (for reports): e.g. ``mae_select/diffusion``."""
-        obs = {"MAEContext": "mae", "MAEEncoderFeatures": "mae_encoder", "ResNetObservation": "resnet"}.get(
-            type(self.observation).__name__, type(self.observation).__name__
-        )
+        obs = {"mae_context": "mae", "mae_encoder": "mae_encoder"}.get(self.hparams.observation, "resnet")
         dec = type(self.decoder).__name__.replace("Decoder", "").lower()
         views = "select" if self.selecting else "+".join(self.views)
         return f"{obs}/{dec}/{views}"
@@ -181,6 +207,20 @@ class PolicyModule(L.LightningModule):
             raise ValueError("MAE-Select trains on chunk pairs: set data.pairs: true")
         if not bool(self.normalizer.fitted):
             self.normalizer.load_stats(dm.stats)
+        self._train_seeds = _demo_seeds(dm)
+
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        # What a policy needs to be rebuilt anywhere: the MV-MAE's architecture (its weights are in
+        # the state dict, so the pretraining file is not needed) and the demonstrations' seeds
+        # (evaluation refuses to test on them).
+        extra: dict = {"train_seeds": getattr(self, "_train_seeds", None)}
+        mae = getattr(self.observation, "mae", None)
+        if mae is not None:
+            extra["mvmae_config"] = dict(mae.config)
+        checkpoint["maeselect"] = extra
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        self._train_seeds = checkpoint.get("maeselect", {}).get("train_seeds")
 
     def configure_callbacks(self):
         if not self.selecting:
@@ -191,8 +231,12 @@ class PolicyModule(L.LightningModule):
 
     def configure_optimizers(self):
         params = [p for p in self.networks().parameters()]
-        opt = torch.optim.AdamW(params, lr=self.hparams.lr, weight_decay=self.hparams.weight_decay,
-                                betas=tuple(self.hparams.betas))
+        opt = torch.optim.AdamW(
+            params,
+            lr=self.hparams.lr,
+            weight_decay=self.hparams.weight_decay,
+            betas=tuple(self.hparams.betas),
+        )
         total = max(1, int(self.trainer.estimated_stepping_batches))
         warmup = min(self.hparams.warmup_steps, max(1, total // 10))
 
@@ -246,8 +290,11 @@ class PolicyModule(L.LightningModule):
             if int(self.stage) >= 2:
                 logits = self.selector(context, actions)
                 y, probs, choice = straight_through(
-                    logits, temperature=self.hparams.temperature, gumbel=self.hparams.gumbel,
-                    epsilon=self.hparams.epsilon, training=self.training,
+                    logits,
+                    temperature=self.hparams.temperature,
+                    gumbel=self.hparams.gumbel,
+                    epsilon=self.hparams.epsilon,
+                    training=self.training,
                 )
                 # Step 3: o_{t+T} = y . O_{t+T}: the gradient reaches psi through the chosen image.
                 next_view = select_view(y, next_images).unsqueeze(1)
@@ -282,7 +329,9 @@ class PolicyModule(L.LightningModule):
         bs = batch["images"].shape[0]
         for k, v in out.items():
             if k != "choice":
-                self.log(f"train/{k}" if k != "total" else "train/loss", v, batch_size=bs, prog_bar=k == "total")
+                self.log(
+                    f"train/{k}" if k != "total" else "train/loss", v, batch_size=bs, prog_bar=k == "total"
+                )
         self.log("train/stage", self.stage.float(), batch_size=bs)
         return out["total"]
 
@@ -317,8 +366,11 @@ class PolicyModule(L.LightningModule):
         """
         images = to_float(batch["images"])
         b = images.shape[0]
-        ids = self.view_ids.expand(b, -1) if not self.selecting else torch.zeros(b, 1, dtype=torch.long,
-                                                                                  device=images.device)
+        ids = (
+            self.view_ids.expand(b, -1)
+            if not self.selecting
+            else torch.zeros(b, 1, dtype=torch.long, device=images.device)
+        )
         views = images[torch.arange(b, device=images.device)[:, None], ids]
         qpos = self.normalizer.normalize("qpos", batch["qpos"].float())
         actions, _ = self.act(views, ids, qpos, generator)
@@ -326,7 +378,11 @@ class PolicyModule(L.LightningModule):
 
     @torch.no_grad()
     def act(
-        self, views: torch.Tensor, view_ids: torch.Tensor, qpos: torch.Tensor, generator: torch.Generator | None = None
+        self,
+        views: torch.Tensor,
+        view_ids: torch.Tensor,
+        qpos: torch.Tensor,
+        generator: torch.Generator | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """One chunk of closed-loop control.
 

@@ -29,7 +29,9 @@ class SelectorStage(L.Callback):
         if int(pl_module.stage) < 2 and trainer.current_epoch >= self.switch_epoch(trainer):
             pl_module.set_stage(2)
             self.switched_at = trainer.current_epoch
-            rank_zero_info(f"[maeselect] epoch {trainer.current_epoch}: stage two, the viewpoint selector now trains")
+            rank_zero_info(
+                f"[maeselect] epoch {trainer.current_epoch}: stage two, the viewpoint selector now trains"
+            )
         elif int(pl_module.stage) >= 2:
             pl_module.set_stage(2)  # after a resume: re-apply requires_grad of stage two
         pl_module.log("train/stage_switch_epoch", float(self.switch_epoch(trainer)))

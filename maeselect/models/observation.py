@@ -9,8 +9,9 @@ the viewpoint selector. The three are the paper's three ways of seeing:
 - :class:`MAEEncoderFeatures`: f_phi only (the MAE-Encoder ablation of Table 3).
 - :class:`ResNetObservation`: a ResNet-18 per view (Diffusion Policy and ACT baselines).
 
-Each is built by the policy module as ``Encoder(cameras, image_size, state_dim, **config)``, so a
-config gives only the encoder's own options.
+The policy module builds one with :func:`build_observation` from a flat configuration
+(``observation: mae_context | mae_encoder | resnet``, ``mae_ckpt``, ``mvmae``, ``resnet``), so one
+CPU overlay can shrink every method's encoder without knowing which one a config uses.
 """
 
 from __future__ import annotations
@@ -38,7 +39,9 @@ class ObservationEncoder(nn.Module):
         return None
 
 
-def _build_mvmae(cameras: list[str], image_size: int, state_dim: int, mae_ckpt: str | None, mvmae: dict | None):
+def _build_mvmae(
+    cameras: list[str], image_size: int, state_dim: int, mae_ckpt: str | None, mvmae: dict | None
+):
     """The MV-MAE from a pretraining checkpoint, or freshly initialised from ``mvmae`` options.
 
     Returns the module and the camera order it was trained with (to map our views onto its ids).
@@ -60,17 +63,26 @@ def _build_mvmae(cameras: list[str], image_size: int, state_dim: int, mae_ckpt: 
             )
         return mae, list(mae_cameras)
     options = dict(mvmae or {})
-    valid = set(inspect.signature(MVMAE.__init__).parameters) - {"self", "num_views", "image_size", "state_dim"}
+    valid = set(inspect.signature(MVMAE.__init__).parameters) - {
+        "self",
+        "num_views",
+        "image_size",
+        "state_dim",
+    }
     bad = sorted(set(options) - valid)
     if bad:
-        raise ValueError(f"unknown MV-MAE option(s) {bad} under model.init_args.observation.init_args.mvmae; "
-                         f"valid: {sorted(valid)}")
+        raise ValueError(
+            f"unknown MV-MAE option(s) {bad} under model.init_args.observation.init_args.mvmae; "
+            f"valid: {sorted(valid)}"
+        )
     warnings.warn(
         "MV-MAE is freshly initialised (observation.mae_ckpt is null): fine for smoke tests, but the "
         "paper's method starts from a pretrained checkpoint (python cli.py fit --config configs/mae/<task>.yaml)",
         stacklevel=3,
     )
-    return MVMAE(num_views=len(cameras), image_size=image_size, state_dim=state_dim, **options), list(cameras)
+    # num_views may exceed our cameras when a policy on a camera subset is rebuilt from its checkpoint.
+    options.setdefault("num_views", len(cameras))
+    return MVMAE(image_size=image_size, state_dim=state_dim, **options), list(cameras)
 
 
 class MAEContext(ObservationEncoder):
@@ -96,7 +108,9 @@ class MAEContext(ObservationEncoder):
         super().__init__()
         self.mae, mae_cameras = _build_mvmae(cameras, image_size, state_dim, mae_ckpt, mvmae)
         # Our view index -> the MV-MAE's view id (its view embeddings follow its own camera order).
-        self.register_buffer("mae_ids", torch.tensor([mae_cameras.index(c) for c in cameras]), persistent=False)
+        self.register_buffer(
+            "mae_ids", torch.tensor([mae_cameras.index(c) for c in cameras]), persistent=False
+        )
         self.out_dim = self.mae.context_dim
         if freeze:
             self.mae.requires_grad_(False)
@@ -125,10 +139,40 @@ class MAEEncoderFeatures(MAEContext):
 class ResNetObservation(ObservationEncoder):
     """A GroupNorm ResNet-18 shared across views (Diffusion Policy / ACT baselines); no L_MAE."""
 
-    def __init__(self, cameras: list[str], image_size: int, state_dim: int, **resnet):
+    def __init__(self, cameras: list[str], image_size: int, state_dim: int, resnet: dict | None = None):
         super().__init__()
-        self.encoder = ResNetEncoder(num_views=len(cameras), **resnet)
+        options = dict(resnet or {})
+        valid = set(inspect.signature(ResNetEncoder.__init__).parameters) - {"self", "num_views"}
+        bad = sorted(set(options) - valid)
+        if bad:
+            raise ValueError(f"unknown ResNet option(s) {bad} under model.init_args.resnet; valid: {sorted(valid)}")
+        self.encoder = ResNetEncoder(num_views=len(cameras), **options)
         self.out_dim = self.encoder.out_dim
 
     def forward(self, views: torch.Tensor, view_ids: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor:
         return self.encoder(views, view_ids)
+
+
+OBSERVATIONS: dict[str, type[ObservationEncoder]] = {
+    "mae_context": MAEContext,
+    "mae_encoder": MAEEncoderFeatures,
+    "resnet": ResNetObservation,
+}
+
+
+def build_observation(
+    kind: str,
+    cameras: list[str],
+    image_size: int,
+    state_dim: int,
+    mae_ckpt: str | None = None,
+    mvmae: dict | None = None,
+    resnet: dict | None = None,
+    freeze_mae: bool = False,
+) -> ObservationEncoder:
+    """The observation encoder ``kind`` (one of :data:`OBSERVATIONS`) with its own options."""
+    if kind not in OBSERVATIONS:
+        raise ValueError(f"model.init_args.observation {kind!r} is not one of {sorted(OBSERVATIONS)}")
+    if kind == "resnet":
+        return ResNetObservation(cameras, image_size, state_dim, resnet=resnet)
+    return OBSERVATIONS[kind](cameras, image_size, state_dim, mae_ckpt=mae_ckpt, mvmae=mvmae, freeze=freeze_mae)

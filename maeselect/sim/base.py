@@ -13,6 +13,8 @@ import abc
 from dataclasses import dataclass
 
 import maeselect  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+
+# isort: split
 import mujoco
 import numpy as np
 
@@ -167,7 +169,9 @@ class Task(abc.ABC):
         cameras = list(cameras)
         bad = [c for c in cameras if c not in self.cameras]
         if bad:
-            raise TaskError(f"unknown camera(s) {bad} for task {self.task_id!r}; valid: {sorted(self.cameras)}")
+            raise TaskError(
+                f"unknown camera(s) {bad} for task {self.task_id!r}; valid: {sorted(self.cameras)}"
+            )
         return cameras
 
     def render(self, camera: str, size: int, width: int | None = None) -> np.ndarray:
@@ -196,7 +200,9 @@ class Task(abc.ABC):
         """Apply one control step (1 / fps seconds) of absolute joint targets ``action``."""
         action = np.asarray(action, dtype=np.float64)
         if action.shape != (self.action_dim,):
-            raise TaskError(f"action of shape {action.shape} for task {self.task_id!r}; expected ({self.action_dim},)")
+            raise TaskError(
+                f"action of shape {action.shape} for task {self.task_id!r}; expected ({self.action_dim},)"
+            )
         self._apply_action(action)
         mujoco.mj_step(self.model, self.data, nstep=self.physics_steps_per_control)
         self._step += 1
@@ -206,7 +212,11 @@ class Task(abc.ABC):
         """A reason string when the simulation went unstable (NaN state, MuJoCo warnings), else None."""
         if not (np.isfinite(self.data.qpos).all() and np.isfinite(self.data.qvel).all()):
             return "NaN or inf in the simulator state"
-        for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL):
+        for w in (
+            mujoco.mjtWarning.mjWARN_BADQACC,
+            mujoco.mjtWarning.mjWARN_BADQPOS,
+            mujoco.mjtWarning.mjWARN_BADQVEL,
+        ):
             if self.data.warning[w].number > 0:
                 return f"MuJoCo warning {mujoco.mjtWarning(w).name}"
         return None

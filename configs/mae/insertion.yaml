@@ -1,0 +1,69 @@
+# MV-MAE pretraining for Bimanual Insertion (ACT sim), cameras top and front: paper Sec. 3.2 / Sec. 4.3 values
+# (224x224, patch 16, width 512, 12-layer encoder, 8-layer decoder, mask 0.9 + one whole view,
+# batch 128, 100 epochs, AdamW betas 0.9/0.95, weight decay 0.05, warm-up then cosine).
+#   python cli.py fit --config configs/mae/insertion.yaml                          # GPU, paper size
+#   python cli.py fit --config configs/mae/insertion.yaml --config configs/mae/cpu.yaml  # CPU, tiny
+# The data is generated on the fly (task: insertion) when data_dir holds no episodes.
+# The checkpoint the joint stage loads: runs/mae/insertion/last.ckpt (maeselect.pretrain.load_mvmae).
+seed_everything: 0
+trainer:
+  max_epochs: 100
+  log_every_n_steps: 10
+  check_val_every_n_epoch: 1
+  gradient_clip_val: 1.0
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        dirpath: runs/mae/insertion
+        filename: "mae-{epoch:03d}"
+        monitor: val/loss
+        mode: min
+        save_top_k: 1
+        save_last: true
+    - class_path: lightning.pytorch.callbacks.LearningRateMonitor
+      init_args:
+        logging_interval: step
+model:
+  class_path: maeselect.pretrain.MAEPretrainModule
+  init_args:
+    mae:
+      class_path: maeselect.models.mvmae.MVMAE
+      init_args:
+        num_views: 2
+        image_size: 224
+        patch_size: 16
+        stem: conv
+        embed_dim: 512
+        depth: 12
+        num_heads: 8
+        decoder_embed_dim: 512
+        decoder_depth: 8
+        decoder_num_heads: 8
+        mlp_ratio: 4.0
+        state_dim: 14
+        mask_ratio: 0.9
+        masked_views: 1
+        target: pixels     # Eq. 1; see maeselect/models/mvmae.py for why not pixels_norm
+        loss_on: all       # Eq. 1 sums over all of O_t (as MV-MWM); see mvmae.py
+    cameras: [top, front]
+    lr: 1.5e-4
+    weight_decay: 0.05
+    betas: [0.9, 0.95]
+    warmup_epochs: 5
+    min_lr_ratio: 0.0
+    qpos_norm: minmax
+    image_log_every_n_epochs: 5
+    image_log_samples: 4
+data:
+  class_path: maeselect.data.ChunkDataModule
+  init_args:
+    data_dir: data/insertion
+    task: insertion
+    cameras: [top, front]
+    chunk_size: 100
+    image_size: 224
+    crop_size: null
+    batch_size: 128
+    num_workers: 4
+    pairs: false
+    episodes: 50

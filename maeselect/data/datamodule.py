@@ -1,0 +1,305 @@
+"""The Lightning DataModule over a directory of ACT-layout HDF5 episodes.
+
+Lifecycle:
+
+- :meth:`ChunkDataModule.prepare_data` (once, rank 0): when ``data_dir`` is missing or holds no
+  ``*.hdf5`` and ``task`` is set, runs the scripted expert through ``maeselect.sim.collect``; then
+  validates every episode (:func:`maeselect.data.episodes.scan_episodes`).
+- :meth:`ChunkDataModule.setup` (every rank): validates (once per process), splits the episodes by
+  episode with ``split_seed``, computes or reads ``stats.json`` over the training episodes, fills
+  ``.stats`` and ``.spec``, and loads the RAM cache when ``cache`` asks for it.
+
+Batches follow :class:`maeselect.contract.ChunkBatch`: images uint8 (B, V, 3, H, W) in the order of
+``cameras``, cropped to ``crop_size`` (random crop in training unless ``random_crop`` is off, centre
+crop in validation), qpos and actions float32 in physical units (the model normalises them).
+
+Caching (``cache``): ``ram`` decodes, fits (resize / square crop) and keeps every episode's frames as
+uint8 in memory, once in ``setup`` in the main process, so forked DataLoader workers share the pages;
+``none`` reads and fits frames from the HDF5 file per sample; ``auto`` picks ``ram`` when the fitted
+frames of all episodes fit in ``ram_budget_gb``.
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from pathlib import Path
+
+import lightning.pytorch as pl
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+
+from maeselect.data.dataset import ChunkPairDataset, load_episode_images
+from maeselect.data.episodes import DatasetError, EpisodeInfo, list_episodes, read_meta, scan_episodes
+from maeselect.data.stats import load_or_compute_stats
+
+log = logging.getLogger(__name__)
+
+CACHE_MODES = ("auto", "ram", "none")
+DEFAULT_FPS = 50
+
+
+def split_episodes(n: int, val_fraction: float, seed: int) -> tuple[list[int], list[int]]:
+    """Split episode indices ``0..n-1`` into (train, val), both sorted, by a seeded permutation.
+
+    Validation gets ``max(1, round(val_fraction * n))`` episodes (at most ``n - 1``) when ``n >= 2``
+    and ``val_fraction > 0``; otherwise none.
+    """
+    if n < 2 or val_fraction <= 0:
+        return list(range(n)), []
+    n_val = min(n - 1, max(1, round(val_fraction * n)))
+    perm = np.random.default_rng(seed).permutation(n)
+    return sorted(int(i) for i in perm[n_val:]), sorted(int(i) for i in perm[:n_val])
+
+
+def _valid_tasks() -> list[str]:
+    try:
+        from maeselect.sim.registry import TASKS
+
+        return sorted(TASKS)
+    except Exception:  # the error message must not fail because the sim side does not import
+        return []
+
+
+class ChunkDataModule(pl.LightningDataModule):
+    """Consecutive chunk pairs ``(D_t, D_{t+T})`` from a directory of ACT-layout HDF5 episodes.
+
+    Args:
+        data_dir: directory of ``*.hdf5`` episodes (sorted by name = episode index).
+        cameras: the camera set V, in view-index order (names of ``/observations/images/<camera>``).
+        chunk_size: T; episodes shorter than 2T steps are bad input.
+        image_size: side the stored frames are fitted to (resize, see ``square_crop``).
+        crop_size: side of the crop applied after fitting; ``None`` keeps ``image_size``.
+        batch_size: samples a batch.
+        num_workers: DataLoader worker processes (persistent when > 0).
+        val_fraction: fraction of episodes held out for validation, in [0, 1); 0 = no val loader.
+        split_seed: seed of the episode split.
+        pairs: also yield the chunk at t + T (MAE-Select); fixed-view baselines need only D_t.
+        task: task id to generate the data from when ``data_dir`` is missing or empty.
+        episodes: number of episodes to generate (only with ``task``).
+        collect_seed: first seed of the generated episodes.
+        collect_workers: processes ``collect`` renders with.
+        cache: ``auto`` | ``ram`` | ``none`` (see module docstring).
+        ram_budget_gb: RAM the ``auto`` cache may use.
+        skip_bad_episodes: skip unusable episodes with a warning instead of failing.
+        random_crop: random crop in training (off: centre crop in training too).
+        square_crop: centre-crop non-square frames to a square before resizing (keeps the aspect
+            ratio); off, the whole frame is squeezed to a square.
+    """
+
+    def __init__(
+        self,
+        data_dir: str,
+        cameras: list[str],
+        chunk_size: int = 100,
+        image_size: int = 96,
+        crop_size: int | None = None,
+        batch_size: int = 32,
+        num_workers: int = 2,
+        val_fraction: float = 0.1,
+        split_seed: int = 0,
+        pairs: bool = True,
+        task: str | None = None,
+        episodes: int = 50,
+        collect_seed: int = 0,
+        collect_workers: int = 2,
+        cache: str = "auto",
+        ram_budget_gb: float = 4.0,
+        skip_bad_episodes: bool = False,
+        random_crop: bool = True,
+        square_crop: bool = True,
+    ):
+        super().__init__()
+        if isinstance(cameras, str):
+            cameras = [c for c in cameras.split(",") if c]
+        cameras = list(cameras)
+        if not cameras or not all(isinstance(c, str) and c for c in cameras):
+            raise ValueError(f"cameras must be a non-empty list of camera names; got {cameras!r}")
+        if len(set(cameras)) != len(cameras):
+            raise ValueError(f"cameras {cameras} name a camera twice")
+        for name, value, low in (("chunk_size", chunk_size, 1), ("image_size", image_size, 1),
+                                 ("batch_size", batch_size, 1), ("num_workers", num_workers, 0),
+                                 ("episodes", episodes, 1), ("collect_workers", collect_workers, 1)):
+            if not isinstance(value, int) or value < low:
+                raise ValueError(f"{name} must be an integer >= {low}; got {value!r}")
+        if crop_size is not None and not (isinstance(crop_size, int) and 1 <= crop_size <= image_size):
+            raise ValueError(
+                f"crop_size must be None or an integer in [1, image_size={image_size}]; got {crop_size!r}"
+            )
+        if not 0 <= val_fraction < 1:
+            raise ValueError(f"val_fraction must be in [0, 1); got {val_fraction!r}")
+        if cache not in CACHE_MODES:
+            raise ValueError(f"cache {cache!r} is not one of {CACHE_MODES}")
+        if ram_budget_gb < 0:
+            raise ValueError(f"ram_budget_gb must be >= 0; got {ram_budget_gb!r}")
+        self.save_hyperparameters(logger=False)
+        self.data_dir = Path(data_dir)
+        self.cameras = cameras
+        self.chunk_size = chunk_size
+        self.image_size = image_size
+        self.crop_size = crop_size
+        self.batch_size = batch_size
+        self.num_workers = num_workers
+        self.val_fraction = val_fraction
+        self.split_seed = split_seed
+        self.pairs = pairs
+        self.task = task
+        self.episodes = episodes
+        self.collect_seed = collect_seed
+        self.collect_workers = collect_workers
+        self.cache = cache
+        self.ram_budget_gb = ram_budget_gb
+        self.skip_bad_episodes = skip_bad_episodes
+        self.random_crop = random_crop
+        self.square_crop = square_crop
+
+        self.episode_infos: list[EpisodeInfo] | None = None
+        """Validated episodes (sorted by file name); the ``episode`` field of a batch indexes this list."""
+        self.train_ids: list[int] = []
+        self.val_ids: list[int] = []
+        self.stats: dict | None = None
+        self.spec: dict | None = None
+        self.cache_mode: str | None = None
+        """``ram`` or ``none``: what ``cache`` resolved to in :meth:`setup`."""
+        self.train_set: ChunkPairDataset | None = None
+        self.val_set: ChunkPairDataset | None = None
+        self._images: dict[int, np.ndarray] = {}
+
+    # -- Lightning hooks ------------------------------------------------------------------------
+    def prepare_data(self) -> None:
+        """Generate the episodes with the scripted expert when needed, then validate them."""
+        if not (self.data_dir.is_dir() and list_episodes(self.data_dir)):
+            if self.task is None:
+                raise DatasetError(self._no_data_message())
+            # Imported here: the sim side (MuJoCo, rendering) is only needed to generate data.
+            from maeselect.sim.collect import collect
+
+            log.info("generating %d %s episodes into %s", self.episodes, self.task, self.data_dir)
+            collect(
+                self.task,
+                self.data_dir,
+                self.episodes,
+                cameras=self.cameras,
+                image_size=self.image_size,
+                seed=self.collect_seed,
+                workers=self.collect_workers,
+            )
+        self._scan()
+
+    def setup(self, stage: str | None = None) -> None:
+        """Validate, split, compute statistics and spec, and build the datasets (idempotent)."""
+        if self.train_set is not None:
+            return
+        infos = self._scan()
+        meta = read_meta(self.data_dir)
+        if self.task is not None and meta.get("task") not in (None, self.task):
+            raise DatasetError(
+                f"{self.data_dir / 'meta.json'} says the episodes are of task {meta['task']!r}, but the data "
+                f"module is configured with task {self.task!r}; point data_dir elsewhere or fix task"
+            )
+        self.train_ids, self.val_ids = split_episodes(len(infos), self.val_fraction, self.split_seed)
+        if self.val_fraction > 0 and not self.val_ids:
+            warnings.warn(f"only {len(infos)} episode in {self.data_dir}: no validation split", stacklevel=2)
+        train = [infos[i] for i in self.train_ids]
+        self.stats = load_or_compute_stats(self.data_dir, train, self.cameras)
+        task = meta.get("task", self.task)
+        if task is None:
+            task = infos[0].attrs.get("task")
+        self.spec = {
+            "task": task,
+            "cameras": list(self.cameras),
+            "chunk_size": self.chunk_size,
+            "image_size": self.image_size,
+            "crop_size": self.crop_size if self.crop_size is not None else self.image_size,
+            "state_dim": infos[0].state_dim,
+            "action_dim": infos[0].action_dim,
+            "fps": int(meta.get("fps", DEFAULT_FPS)),
+        }
+        self.cache_mode = self._resolve_cache(infos)
+        if self.cache_mode == "ram":
+            self._load_cache(infos)
+        common = dict(cameras=self.cameras, chunk_size=self.chunk_size, image_size=self.image_size,
+                      crop_size=self.crop_size, pairs=self.pairs, square_crop=self.square_crop,
+                      images=self._images)
+        self.train_set = ChunkPairDataset(train, self.train_ids, random_crop=self.random_crop, **common)
+        if self.val_ids:
+            self.val_set = ChunkPairDataset([infos[i] for i in self.val_ids], self.val_ids,
+                                            random_crop=False, **common)
+
+    def train_dataloader(self) -> DataLoader:
+        self._require_setup()
+        return self._loader(self.train_set, shuffle=True)
+
+    def val_dataloader(self) -> DataLoader | list:
+        """The validation loader, or ``[]`` (Lightning then skips validation) when there is no split."""
+        self._require_setup()
+        return self._loader(self.val_set, shuffle=False) if self.val_set is not None else []
+
+    def teardown(self, stage: str | None = None) -> None:
+        for ds in (self.train_set, self.val_set):
+            if ds is not None:
+                ds.close()
+
+    # -- helpers --------------------------------------------------------------------------------
+    @property
+    def episode_paths(self) -> list[Path]:
+        """Paths of the validated episodes (index = the batch's ``episode`` field)."""
+        return [e.path for e in self.episode_infos or []]
+
+    def _loader(self, dataset: ChunkPairDataset, shuffle: bool) -> DataLoader:
+        return DataLoader(
+            dataset,
+            batch_size=self.batch_size,
+            shuffle=shuffle,
+            num_workers=self.num_workers,
+            persistent_workers=self.num_workers > 0,
+            pin_memory=torch.cuda.is_available(),
+        )
+
+    def _scan(self) -> list[EpisodeInfo]:
+        if self.episode_infos is None:
+            if not self.data_dir.is_dir():
+                raise DatasetError(self._no_data_message())
+            self.episode_infos = scan_episodes(
+                self.data_dir, self.cameras, 2 * self.chunk_size, skip_bad=self.skip_bad_episodes,
+                progress=True,
+            )
+        return self.episode_infos
+
+    def _no_data_message(self) -> str:
+        state = "does not exist" if not self.data_dir.exists() else "contains no *.hdf5 episode files"
+        tasks = _valid_tasks()
+        hint = f" (one of {tasks})" if tasks else ""
+        return (
+            f"data_dir {self.data_dir} {state} and no task is configured to generate it: point data_dir at a "
+            f"directory of ACT-layout episode_*.hdf5 files, or set task{hint} so prepare_data() "
+            "records scripted demonstrations there"
+        )
+
+    def _require_setup(self) -> None:
+        if self.train_set is None:
+            raise RuntimeError("call setup() before asking for a dataloader (Lightning's Trainer does this)")
+
+    def _resolve_cache(self, infos: list[EpisodeInfo]) -> str:
+        if self.cache != "auto":
+            return self.cache
+        need = sum(e.length for e in infos) * len(self.cameras) * 3 * self.image_size**2
+        fits = need <= self.ram_budget_gb * 2**30
+        log.info("cache auto: fitted frames need %.2f GB, budget %.2f GB -> %s",
+                 need / 2**30, self.ram_budget_gb, "ram" if fits else "none")
+        return "ram" if fits else "none"
+
+    def _load_cache(self, infos: list[EpisodeInfo]) -> None:
+        from tqdm import tqdm
+
+        from maeselect.data.episodes import H5Pool
+
+        pool = H5Pool()
+        try:
+            for i, info in enumerate(tqdm(infos, desc="caching episodes", unit="episode", leave=False)):
+                if i not in self._images:
+                    self._images[i] = load_episode_images(info, self.cameras, self.image_size,
+                                                          self.square_crop, pool)
+        finally:
+            pool.close()
