@@ -9,4 +9,5 @@ import torch  # noqa: E402
 
 import maeselect  # noqa: E402,F401  (MUJOCO_GL before mujoco)
 
-torch.set_num_threads(min(2, os.cpu_count() or 1))
+# Tiny test models run far slower with 2 threads than 1 on these 2-core machines.
+torch.set_num_threads(1)

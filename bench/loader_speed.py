@@ -44,20 +44,22 @@ COMPRESSIONS = {
 
 
 def render_like_frames(length: int, h: int, w: int, rng: np.random.Generator) -> np.ndarray:
-    """(length, h, w, 3) uint8 frames with the statistics of noise-free renders: a flat wall, a table
-    shaded in bands, two boxes moving along smooth paths (a 96x96 MuJoCo render compresses about 6x
-    with lzf and 11x with gzip; these frames a little less)."""
-    yy, xx = np.mgrid[0:h, 0:w]
-    base = np.empty((h, w, 3), np.uint8)
+    """(length, h, w, 3) uint8 frames with the statistics of noise-free renders: a flat wall, a floor
+    of flat colour, a smoothly lit table, two boxes moving along smooth paths. (A 96x96 MuJoCo render
+    of box_in_bin compresses about 6.5x with lzf and 11x with gzip; these frames similarly.)"""
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    base = np.empty((h, w, 3), np.float32)
     base[:] = (70, 80, 95)  # wall
-    table = yy > h // 3
-    shade = (yy * 8 // h).astype(np.uint8) * 6  # banded lighting, as a low-sample render shows it
-    base[table] = np.stack([150 + shade, 130 + shade, 100 + shade], axis=-1)[table]
+    base[yy >= h // 3] = (110, 105, 100)  # floor
+    table = yy >= h // 2
+    lit = np.stack([150 + 40 * yy / h, 130 + 30 * xx / w, 100 + 20 * (xx + yy) / (h + w)], axis=-1)
+    base[table] = lit[table]
+    base = base.astype(np.uint8)
     frames = np.empty((length, h, w, 3), np.uint8)
     phase = rng.uniform(0, 2 * np.pi, size=2)
+    boxes = (((200, 40, 40), max(2, h // 8)), ((40, 60, 200), max(2, h // 6)))
     for t in range(length):
         img = base.copy()
-        boxes = (((200, 40, 40), max(2, h // 8)), ((40, 60, 200), max(2, h // 6)))
         for k, (colour, size) in enumerate(boxes):
             cy = int(h // 3 + (h * 2 // 3 - size) * (0.5 + 0.45 * np.sin(t / 40 + phase[k])))
             cx = int((w - size) * (0.5 + 0.45 * np.cos(t / (55 + 10 * k) + phase[k])))
@@ -130,6 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     rows, sizes = [], {}
     configs = [(s, c, w) for s in COMPRESSIONS for c in ("ram", "none") for w in (0, 1, 2)]
     configs += [("rig_480x640", c, 2) for c in ("ram", "none")]
+    load_before = os.getloadavg()
     try:
         bar = tqdm(configs, desc="loader configs", unit="config")
         for storage, cache, workers in bar:
@@ -160,7 +163,9 @@ def main(argv: list[str] | None = None) -> int:
         "file_mb_per_episode": {k: round(v, 2) for k, v in sizes.items()},
         "results": rows,
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "torch": torch.__version__,
-                    "h5py": h5py.__version__, "hdf5": h5py.version.hdf5_version},
+                    "h5py": h5py.__version__, "hdf5": h5py.version.hdf5_version,
+                    "loadavg_before": [round(x, 2) for x in load_before],
+                    "loadavg_after": [round(x, 2) for x in os.getloadavg()]},
         "command": "python bench/loader_speed.py " + " ".join(argv if argv is not None else sys.argv[1:]),
     }
     out = Path(args.out)

@@ -57,6 +57,9 @@ class MAEPretrainModule(pl.LightningModule):
         image_log_every_n_epochs: log the reconstruction grid every this many epochs (and at the last);
             0 disables it.
         image_log_samples: samples (rows) in the grid.
+        image_size, frame_size, chunk_size, task: linked from the data module by ``maeselect.train``
+            (the network's input side = crop or frame, the stored frame side, T, the task id);
+            ``image_size`` must equal the MV-MAE's, the others are recorded in the checkpoint.
     """
 
     def __init__(
@@ -71,6 +74,10 @@ class MAEPretrainModule(pl.LightningModule):
         qpos_norm: str = "minmax",
         image_log_every_n_epochs: int = 5,
         image_log_samples: int = 4,
+        image_size: int | None = None,
+        frame_size: int | None = None,
+        chunk_size: int | None = None,
+        task: str | None = None,
     ):
         super().__init__()
         if isinstance(mae, dict):  # load_from_checkpoint outside the CLI hands back the saved dict
@@ -83,6 +90,12 @@ class MAEPretrainModule(pl.LightningModule):
             raise ValueError(
                 f"MAEPretrainModule got {len(cameras)} cameras {list(cameras)} but the MV-MAE has "
                 f"num_views={mae.num_views}; set model.init_args.mae.init_args.num_views: {len(cameras)}"
+            )
+        if image_size is not None and image_size != mae.image_size:
+            raise ValueError(
+                f"the data module yields {image_size}x{image_size} images (data crop_size, or image_size "
+                f"without a crop) but the MV-MAE has image_size={mae.image_size}; set "
+                f"model.init_args.mae.init_args.image_size: {image_size}"
             )
         if lr <= 0 or weight_decay < 0 or warmup_epochs < 0 or not 0 <= min_lr_ratio <= 1:
             raise ValueError(
@@ -145,7 +158,11 @@ class MAEPretrainModule(pl.LightningModule):
             self.cameras = list(cams)
 
     def on_save_checkpoint(self, checkpoint: dict) -> None:
-        checkpoint[CHECKPOINT_KEY] = {"config": dict(self.mae.config), "cameras": self.cameras}
+        checkpoint[CHECKPOINT_KEY] = {
+            "config": dict(self.mae.config),
+            "cameras": self.cameras,
+            "task": self.hparams.get("task"),
+        }
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
         # The normaliser is built in setup() from the data; a bare load_from_checkpoint has none yet.
@@ -343,11 +360,14 @@ def mvmae_from_config(config: dict) -> MVMAE:
     return MVMAE(**config)
 
 
-def load_mvmae(ckpt_path: str | Path, map_location: str | torch.device = "cpu") -> MVMAE:
+def load_mvmae(
+    ckpt_path: str | Path, map_location: str | torch.device = "cpu", with_cameras: bool = False
+) -> MVMAE | tuple[MVMAE, list[str]]:
     """Rebuild the pretrained MV-MAE from a :class:`MAEPretrainModule` checkpoint (no dataset needed).
 
-    Raises ``FileNotFoundError`` when the file is missing and ``ValueError`` when it is not a
-    pretraining checkpoint (no ``mvmae`` entry or no ``mae.*`` weights).
+    With ``with_cameras`` returns ``(mvmae, cameras)``, the camera names in the order of the MV-MAE's
+    view ids. Raises ``FileNotFoundError`` when the file is missing and ``ValueError`` when it is not a
+    pretraining checkpoint (no ``mvmae`` entry or no ``mae.*`` weights) or has no camera names.
     """
     path = Path(ckpt_path)
     if not path.is_file():
@@ -369,4 +389,9 @@ def load_mvmae(ckpt_path: str | Path, map_location: str | torch.device = "cpu") 
         raise ValueError(f"{path} has an {CHECKPOINT_KEY!r} entry but no 'mae.*' weights in its state_dict")
     model = mvmae_from_config(ckpt[CHECKPOINT_KEY]["config"])
     model.load_state_dict(state)
-    return model
+    if not with_cameras:
+        return model
+    cameras = ckpt[CHECKPOINT_KEY].get("cameras")
+    if not cameras:
+        raise ValueError(f"{path} does not record the camera names of its views (trained without cameras)")
+    return model, list(cameras)

@@ -4,8 +4,9 @@ Defaults every run gets unless its config says otherwise:
 
 - ``WandbLogger`` in offline mode, ``save_dir: runs``, ``project: maeselect`` (sync later with
   ``wandb sync runs/wandb/offline-run-*``);
-- a ``ModelCheckpoint`` every 100 epochs keeping the last three plus ``last.ckpt`` (the paper
-  evaluates the best of the last three checkpoints, saved 100 epochs apart);
+- (in the experiment configs, ``scripts/make_configs.py``) a ``ModelCheckpoint`` every 100 epochs
+  keeping the last three plus ``last.ckpt`` (the paper evaluates the best of the last three
+  checkpoints, saved 100 epochs apart), and the closed-loop evaluation callback;
 - the config of each run saved beside its checkpoints, overwriting a stale one, so repeated runs
   never trip over an existing ``config.yaml``.
 
@@ -22,10 +23,8 @@ import maeselect  # noqa: F401  (MUJOCO_GL before mujoco)
 os.environ.setdefault("WANDB_MODE", "offline")
 
 import lightning as L  # noqa: E402
-from lightning.pytorch.callbacks import ModelCheckpoint  # noqa: E402
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI  # noqa: E402
 
-from maeselect.data import ChunkDataModule  # noqa: E402
 
 
 def _network_size(image_size: int, crop_size: int | None) -> int:
@@ -37,13 +36,15 @@ class MAESelectCLI(LightningCLI):
     """LightningCLI with the data-to-model links of maeselect."""
 
     def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
-        parser.link_arguments("data.cameras", "model.init_args.cameras")
-        parser.link_arguments("data.chunk_size", "model.init_args.chunk_size")
-        parser.link_arguments("data.image_size", "model.init_args.frame_size")
+        parser.link_arguments("data.init_args.cameras", "model.init_args.cameras")
+        parser.link_arguments("data.init_args.chunk_size", "model.init_args.chunk_size")
+        parser.link_arguments("data.init_args.image_size", "model.init_args.frame_size")
         parser.link_arguments(
-            ("data.image_size", "data.crop_size"), "model.init_args.image_size", compute_fn=_network_size
+            ("data.init_args.image_size", "data.init_args.crop_size"),
+            "model.init_args.image_size",
+            compute_fn=_network_size,
         )
-        parser.link_arguments("data.task", "model.init_args.task")
+        parser.link_arguments("data.init_args.task", "model.init_args.task")
 
 
 def trainer_defaults() -> dict:
@@ -52,26 +53,19 @@ def trainer_defaults() -> dict:
             "class_path": "lightning.pytorch.loggers.WandbLogger",
             "init_args": {"save_dir": "runs", "project": "maeselect", "offline": True},
         },
-        "callbacks": [
-            ModelCheckpoint(
-                filename="{epoch:04d}",
-                every_n_epochs=100,
-                save_top_k=3,
-                monitor="epoch",
-                mode="max",
-                save_last=True,
-            )
-        ],
     }
 
 
 def main(argv: list[str] | None = None) -> None:
+    import sys
+
     MAESelectCLI(
         L.LightningModule,
-        ChunkDataModule,
+        L.LightningDataModule,
         subclass_mode_model=True,
+        subclass_mode_data=True,
         trainer_defaults=trainer_defaults(),
         save_config_kwargs={"overwrite": True},
-        args=argv,
+        args=None if argv is None or argv == sys.argv[1:] else argv,
         auto_configure_optimizers=False,
     )

@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 import torch
 import yaml
-from lightning.pytorch.cli import LightningCLI
 
 from maeselect.models.mvmae import MVMAE
 from maeselect.pretrain import MAEPretrainModule, load_mvmae, warmup_cosine
@@ -90,6 +89,16 @@ def write_episodes(directory: Path, episodes: int, length: int, size: int, seed:
             for v, cam in enumerate(CAMERAS):
                 f[f"observations/images/{cam}"] = frames[:, v]
     return directory
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """One intra-op thread: on the shared 2-core machines two threads of tiny kernels spin against
+    other processes (measured: 80 training steps took 1.6 s on one thread, 30 s on two under load)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
 
 
 def tiny_mae(size: int, **kwargs) -> MVMAE:
@@ -224,90 +233,17 @@ def test_warmup_then_cosine():
     assert all(a >= b for a, b in zip(values, values[1:], strict=False))
 
 
-def load_config(*names: str) -> dict:
-    """The configs as LightningCLI sees them: later files merged over earlier ones."""
-    from jsonargparse import ArgumentParser
-
-    parser = ArgumentParser()
-    parser.add_argument("--config", action="config")
-    parser.add_argument("--seed_everything", type=int | bool, default=True)
-    parser.add_class_arguments(pl.Trainer, "trainer", fail_untyped=False)
-    parser.add_subclass_arguments(pl.LightningModule, "model", fail_untyped=False)
-    parser.add_subclass_arguments(pl.LightningDataModule, "data", fail_untyped=False)
-    args = []
-    for name in names:
-        args += ["--config", str(ROOT / "configs" / "mae" / name)]
-    return parser, parser.parse_args(args)
-
-
 TASKS = ("insertion", "box_in_cabinet", "box_in_bin", "box_in_bin_disturbance")
+QUIET = ["--trainer.logger=false", "--trainer.enable_progress_bar=false"]
 
 
-@pytest.mark.parametrize("task", TASKS)
-def test_task_configs_carry_the_paper_values(task):
-    raw = yaml.safe_load((ROOT / "configs" / "mae" / f"{task}.yaml").read_text())
-    mae = raw["model"]["init_args"]["mae"]["init_args"]
-    assert (mae["image_size"], mae["patch_size"], mae["embed_dim"], mae["depth"], mae["decoder_depth"]) == (
-        224,
-        16,
-        512,
-        12,
-        8,
-    )
-    assert (mae["mask_ratio"], mae["masked_views"]) == (0.9, 1)
-    opt = raw["model"]["init_args"]
-    assert (opt["weight_decay"], opt["betas"]) == (0.05, [0.9, 0.95])
-    data = raw["data"]["init_args"]
-    assert data["batch_size"] == 128 and raw["trainer"]["max_epochs"] == 100
-    assert data["task"] == task and data["data_dir"] == f"data/{task}" and data["chunk_size"] == 100
-    assert data["cameras"] == (["top", "front"] if task == "insertion" else ["top", "left"])
-    assert opt["cameras"] == data["cameras"] and mae["num_views"] == len(data["cameras"])
-    _, cfg = load_config(f"{task}.yaml")
-    assert cfg.model.init_args.mae.init_args.embed_dim == 512
-    # The task's own state dimension (the MV-MAE's state token) must match the simulator's.
-    try:
-        from maeselect.sim.registry import task_class
+def cli(configs: list[str], overrides: dict[str, str] | None = None):
+    """The project's Lightning CLI (maeselect.train: subclass mode, data -> model links), not run."""
+    from maeselect.train import MAESelectCLI
 
-        cls = task_class(task)
-    except Exception:  # the task is not written yet on this checkout
-        pytest.skip(f"task {task} not importable")
-    assert mae["state_dim"] == cls.state_dim
-
-
-class CLI(LightningCLI):
-    """The lead's CLI shape (maeselect/train.py): subclass mode and the cameras link."""
-
-    def add_arguments_to_parser(self, parser) -> None:
-        parser.link_arguments("data.init_args.cameras", "model.init_args.cameras")
-
-
-def test_cpu_overlay_trains_through_lightning_cli(dataset, tmp_path):
-    # The overlaid config, pointed at the rendered scene (4-D state, 32 px) and shortened.
-    overrides = {
-        "data.init_args.data_dir": str(dataset),
-        "data.init_args.task": "null",
-        "data.init_args.image_size": "32",
-        "data.init_args.chunk_size": "4",
-        "data.init_args.val_fraction": "0.25",
-        "model.init_args.mae.init_args.image_size": "32",
-        "model.init_args.mae.init_args.state_dim": str(STATE_DIM),
-        "trainer.max_epochs": "1",
-        "trainer.limit_train_batches": "2",
-        "trainer.limit_val_batches": "1",
-        "trainer.logger": "false",
-        "trainer.callbacks": "[]",
-        "trainer.enable_checkpointing": "false",
-        "trainer.enable_progress_bar": "false",
-        "trainer.default_root_dir": str(tmp_path),
-    }
-    args = [
-        "--config",
-        str(ROOT / "configs/mae/box_in_bin.yaml"),
-        "--config",
-        str(ROOT / "configs/mae/cpu.yaml"),
-    ]
-    args += [f"--{k}={v}" for k, v in overrides.items()]
-    cli = CLI(
+    args = [a for name in configs for a in ("--config", str(ROOT / "configs" / "mae" / name))]
+    args += QUIET + [f"--{k}={v}" for k, v in (overrides or {}).items()]
+    return MAESelectCLI(
         pl.LightningModule,
         pl.LightningDataModule,
         subclass_mode_model=True,
@@ -315,15 +251,77 @@ def test_cpu_overlay_trains_through_lightning_cli(dataset, tmp_path):
         args=args,
         run=False,
         save_config_kwargs={"overwrite": True},
+        auto_configure_optimizers=False,
     )
-    mae = cli.model.mae
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_task_configs_carry_the_paper_values(task, tmp_path):
+    raw = yaml.safe_load((ROOT / "configs" / "mae" / f"{task}.yaml").read_text())
+    data = raw["data"]["init_args"]
+    assert data["batch_size"] == 128 and raw["trainer"]["max_epochs"] == 100
+    assert data["task"] == task and data["data_dir"] == f"data/{task}" and data["chunk_size"] == 100
+    assert data["cameras"] == (["top", "front"] if task == "insertion" else ["top", "left"])
+    assert raw["trainer"]["callbacks"][0]["init_args"]["dirpath"] == f"runs/mae/{task}"
+    built = cli([f"{task}.yaml"], {"trainer.default_root_dir": str(tmp_path)})
+    mae, module = built.model.mae, built.model
+    assert (mae.image_size, mae.patch_size, mae.encoder_dim, mae.context_dim) == (224, 16, 512, 512)
+    assert (len(mae.blocks), len(mae.decoder_blocks), mae.mask_ratio, mae.masked_views) == (12, 8, 0.9, 1)
+    assert (mae.target, mae.loss_on, mae.num_views) == ("pixels", "all", 2)
+    assert module.cameras == data["cameras"]  # linked from the data section
+    hp = module.hparams
+    assert (hp.lr, hp.weight_decay, tuple(hp.betas)) == (1.5e-4, 0.05, (0.9, 0.95)) and hp.warmup_epochs > 0
+    # The MV-MAE's state token must match the simulator's joint state.
+    try:
+        from maeselect.sim.registry import task_class
+
+        state_dim = task_class(task).state_dim
+    except ImportError:
+        pytest.skip(f"task {task} does not import on this checkout")
+    assert mae.state_dim == state_dim
+
+
+def test_cpu_overlay_trains_through_lightning_cli(dataset, tmp_path):
+    # The overlaid config, pointed at the rendered scene (4-D state, 32 px frames) and shortened.
+    overrides = {
+        "data.init_args.data_dir": str(dataset),
+        "data.init_args.task": "null",
+        "data.init_args.image_size": "32",
+        "data.init_args.crop_size": "null",
+        "data.init_args.chunk_size": "4",
+        "data.init_args.val_fraction": "0.25",
+        "model.init_args.mae.init_args.image_size": "32",
+        "model.init_args.mae.init_args.state_dim": str(STATE_DIM),
+        "trainer.max_epochs": "1",
+        "trainer.limit_train_batches": "2",
+        "trainer.limit_val_batches": "1",
+        "trainer.callbacks": "[]",
+        "trainer.enable_checkpointing": "false",
+        "trainer.default_root_dir": str(tmp_path),
+    }
+    built = cli(["box_in_bin.yaml", "cpu.yaml"], overrides)
+    mae = built.model.mae
     # From the overlay:
     assert (mae.encoder_dim, len(mae.blocks), len(mae.decoder_blocks), mae.patch_size) == (64, 2, 1, 8)
-    assert cli.datamodule.batch_size == 16 and cli.model.hparams.lr == pytest.approx(1e-3)
+    assert built.datamodule.batch_size == 16 and built.model.hparams.lr == pytest.approx(1e-3)
     # Kept from the task config, and linked:
     assert (mae.num_views, mae.mask_ratio, mae.target, mae.loss_on) == (2, 0.9, "pixels", "all")
-    assert cli.model.cameras == ["top", "left"]
-    cli.trainer.fit(cli.model, datamodule=cli.datamodule)
-    assert torch.isfinite(cli.trainer.callback_metrics["val/loss"])
-    assert cli.model.hparams["mae"]["init_args"]["embed_dim"] == 64
+    assert built.model.cameras == ["top", "left"]
+    built.trainer.fit(built.model, datamodule=built.datamodule)
+    assert torch.isfinite(built.trainer.callback_metrics["val/loss"])
+    assert built.model.hparams["mae"]["init_args"]["embed_dim"] == 64
     assert list((tmp_path / "images").glob("reconstruction_epoch0000.png"))
+    # A checkpoint written under the CLI loads back both ways.
+    built.trainer.save_checkpoint(tmp_path / "cli.ckpt")
+    loaded, cameras = load_mvmae(tmp_path / "cli.ckpt", with_cameras=True)
+    assert loaded.config == mae.config and cameras == ["top", "left"]
+    again = MAEPretrainModule.load_from_checkpoint(tmp_path / "cli.ckpt")
+    assert again.mae.config == mae.config and again.cameras == ["top", "left"]
+
+
+def test_linked_image_size_must_match_the_mvmae(tmp_path):
+    with pytest.raises(ValueError, match="image_size: 240"):
+        cli(
+            ["box_in_bin.yaml"],
+            {"data.init_args.crop_size": "null", "trainer.default_root_dir": str(tmp_path)},
+        )

@@ -1,6 +1,7 @@
-# MV-MAE pretraining for Put Box In Bin with Disturbance (MuJoCo), cameras top and left: paper Sec. 3.2 / Sec. 4.3 values
-# (224x224, patch 16, width 512, 12-layer encoder, 8-layer decoder, mask 0.9 + one whole view,
-# batch 128, 100 epochs, AdamW betas 0.9/0.95, weight decay 0.05, warm-up then cosine).
+# MV-MAE pretraining, Put Box In Bin with Disturbance (MuJoCo), cameras top and left.
+# Paper values (Sec. 3.2, 4.3): 224x224 input (crops of the 240x240 frames the joint stage also
+# uses), patch 16, width 512, 12-layer encoder, 8-layer decoder, mask 0.9 + one whole view, batch 128,
+# 100 epochs, AdamW betas 0.9/0.95, weight decay 0.05, warm-up then cosine.
 #   python cli.py fit --config configs/mae/box_in_bin_disturbance.yaml                          # GPU, paper size
 #   python cli.py fit --config configs/mae/box_in_bin_disturbance.yaml --config configs/mae/cpu.yaml  # CPU, tiny
 # The data is generated on the fly (task: box_in_bin_disturbance) when data_dir holds no episodes.
@@ -30,7 +31,7 @@ model:
       class_path: maeselect.models.mvmae.MVMAE
       init_args:
         num_views: 2
-        image_size: 224
+        image_size: 224    # = data crop_size (linked to model.init_args.image_size and checked)
         patch_size: 16
         stem: conv
         embed_dim: 512
@@ -45,7 +46,6 @@ model:
         masked_views: 1
         target: pixels     # Eq. 1; see maeselect/models/mvmae.py for why not pixels_norm
         loss_on: all       # Eq. 1 sums over all of O_t (as MV-MWM); see mvmae.py
-    cameras: [top, left]
     lr: 1.5e-4
     weight_decay: 0.05
     betas: [0.9, 0.95]
@@ -61,8 +61,8 @@ data:
     task: box_in_bin_disturbance
     cameras: [top, left]
     chunk_size: 100
-    image_size: 224
-    crop_size: null
+    image_size: 240
+    crop_size: 224
     batch_size: 128
     num_workers: 4
     pairs: false

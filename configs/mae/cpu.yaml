@@ -1,15 +1,16 @@
 # CPU-size overlay for any configs/mae/<task>.yaml: a tiny MV-MAE that trains in a minute or two on
-# 2 cores (64x64 images, patch 8, width 64, 2-layer encoder, 1-layer decoder, 4 episodes, 3 epochs of 20 steps).
+# 2 cores once the episodes exist (72 px frames cropped to 64 as configs/cpu.yaml, patch 8, width 64,
+# 2-layer encoder, 1-layer decoder, 6 episodes, 3 epochs of at most 20 steps).
 #   python cli.py fit --config configs/mae/box_in_bin.yaml --config configs/mae/cpu.yaml
-# The episodes are rendered at 64 px into the task config's data_dir (data/<task>) when it is empty;
-# keep paper-size data apart with e.g. --data.init_args.data_dir data/<task>_64 (the data module
-# resizes stored frames to image_size, so 64 px episodes would silently serve a 224 px run).
+# The checkpoint (runs/mae/<task>/last.ckpt) is then CPU-size: a joint CPU run can load it with
+# --model.init_args.mae_ckpt runs/mae/<task>/last.ckpt. Episodes are rendered at 72 px into the task's
+# data_dir when it is empty; the data module resizes stored frames to image_size, so keep CPU-size and
+# paper-size data apart (--data.init_args.data_dir data/<task>_cpu) if you run both.
 trainer:
   max_epochs: 3
   log_every_n_steps: 5
   limit_train_batches: 20
   limit_val_batches: 2
-  gradient_clip_val: 1.0
 model:
   init_args:
     mae:
@@ -27,8 +28,9 @@ model:
     image_log_every_n_epochs: 1
 data:
   init_args:
-    image_size: 64
+    image_size: 72
+    crop_size: 64
     batch_size: 16
-    episodes: 4
+    episodes: 6
     num_workers: 0
     collect_workers: 2

@@ -118,7 +118,7 @@ class ChunkPairDataset(Dataset):
         sample: dict[str, torch.Tensor] = {}
         for prefix, s, f in zip(("", "next_"), times, frames, strict=False):
             actions, is_pad = self._chunk(info.action, s)
-            sample[f"{prefix}images"] = torch.from_numpy(np.ascontiguousarray(f))
+            sample[f"{prefix}images"] = torch.from_numpy(np.array(f))  # a copy: never alias the cache
             sample[f"{prefix}qpos"] = torch.from_numpy(info.qpos[s].copy())
             sample[f"{prefix}actions"] = torch.from_numpy(actions)
             sample[f"{prefix}is_pad"] = torch.from_numpy(is_pad)

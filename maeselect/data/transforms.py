@@ -33,19 +33,20 @@ def fit_frames(frames: np.ndarray, size: int, square_crop: bool = True) -> np.nd
     """
     if frames.ndim != 4 or frames.shape[-1] != 3:
         raise ValueError(f"frames of shape {frames.shape}; expected (N, H, W, 3)")
-    n, h, w, _ = frames.shape
-    chw = np.ascontiguousarray(frames.transpose(0, 3, 1, 2))
+    _, h, w, _ = frames.shape
     if square_crop and h != w:
         side = min(h, w)
         top, left = (h - side) // 2, (w - side) // 2
-        chw = chw[:, :, top : top + side, left : left + side]
+        frames = frames[:, top : top + side, left : left + side]
         h = w = side
     if (h, w) == (size, size):
-        return np.ascontiguousarray(chw)
-    x = torch.from_numpy(np.ascontiguousarray(chw)).float()
+        return np.ascontiguousarray(frames.transpose(0, 3, 1, 2))
+    # (N, H, W, 3) seen as (N, 3, H, W) is channels-last: torch's uint8 antialiased bilinear kernel
+    # runs on it directly, about 12x faster than converting to float (0.4 vs 4.9 ms a 480x480 frame).
     # Antialiasing matters when shrinking 480-pixel frames to 96: plain bilinear would alias.
+    x = torch.from_numpy(np.ascontiguousarray(frames)).permute(0, 3, 1, 2)
     x = F.interpolate(x, size=(size, size), mode="bilinear", antialias=True, align_corners=False)
-    return x.round_().clamp_(0, 255).to(torch.uint8).numpy()
+    return x.contiguous().numpy()
 
 
 def crop_offsets(

@@ -12,7 +12,14 @@ Nothing here imports torch or Lightning at import time except the callback modul
 
 from maeselect.eval.expert_policy import ExpertPolicy
 from maeselect.eval.report import wilson_interval
-from maeselect.eval.rollout import EvalError, check_compatible, check_seeds, evaluate, parse_views, run_episode
+from maeselect.eval.rollout import (
+    EvalError,
+    check_compatible,
+    check_seeds,
+    evaluate,
+    parse_views,
+    run_episode,
+)
 
 __all__ = [
     "EvalError",

@@ -45,9 +45,15 @@ class EvalCallback(L.Callback):
             :class:`~maeselect.policy.CheckpointPolicy` in training mode.
     """
 
-    def __init__(self, every_n_epochs: int = 100, episodes: int = 5, seed: int = DEFAULT_SEED,
-                 video: bool = False, out_dir: str | None = None,
-                 policy_factory: Callable[[L.LightningModule, int], object] | None = None):
+    def __init__(
+        self,
+        every_n_epochs: int = 100,
+        episodes: int = 5,
+        seed: int = DEFAULT_SEED,
+        video: bool = False,
+        out_dir: str | None = None,
+        policy_factory: Callable[[L.LightningModule, int], object] | None = None,
+    ):
         if every_n_epochs < 1 or episodes < 1:
             raise ValueError(f"every_n_epochs and episodes must be >= 1; got {every_n_epochs}, {episodes}")
         self.every_n_epochs = every_n_epochs
@@ -68,14 +74,26 @@ class EvalCallback(L.Callback):
         task = pl_module.hparams.get("task") if hasattr(pl_module.hparams, "get") else None
         if task is None:
             if not self._warned:
-                rank_zero_warn("EvalCallback: the module's hparams name no task (real-robot data?); "
-                               "skipping closed-loop evaluation")
+                rank_zero_warn(
+                    "EvalCallback: the module's hparams name no task (real-robot data?); "
+                    "skipping closed-loop evaluation"
+                )
                 self._warned = True
             return
-        out = Path(self.out_dir or Path(trainer.default_root_dir) / "eval") / f"epoch_{trainer.current_epoch:04d}"
+        out = (
+            Path(self.out_dir or Path(trainer.default_root_dir) / "eval")
+            / f"epoch_{trainer.current_epoch:04d}"
+        )
         policy = self.policy_factory(pl_module, self.seed)
-        report = evaluate(policy, task, range(self.seed, self.seed + self.episodes), out, video=self.video,
-                          progress=False, resume=False)
+        report = evaluate(
+            policy,
+            task,
+            range(self.seed, self.seed + self.episodes),
+            out,
+            video=self.video,
+            progress=False,
+            resume=False,
+        )
         self.last_report = report
         chunks = sum(len(e["views"]) for e in report["episodes"])
         metrics = {

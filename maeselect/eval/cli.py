@@ -29,27 +29,52 @@ EPOCH_RE = re.compile(r"epoch=(\d+)")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python cli.py eval", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    p = argparse.ArgumentParser(
+        prog="python cli.py eval",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=__doc__,
+    )
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--ckpt_path", "--ckpt-path", dest="ckpt_path", help="a policy checkpoint (.ckpt)")
-    src.add_argument("--ckpt_dir", "--ckpt-dir", dest="ckpt_dir",
-                     help="a folder of checkpoints: evaluate the last --last of them and report the best")
-    src.add_argument("--expert", metavar="TASK", help="evaluate the scripted expert of TASK through the same loop")
-    p.add_argument("--last", type=int, default=3, help="with --ckpt_dir: how many of the last checkpoints (3)")
+    src.add_argument(
+        "--ckpt_dir",
+        "--ckpt-dir",
+        dest="ckpt_dir",
+        help="a folder of checkpoints: evaluate the last --last of them and report the best",
+    )
+    src.add_argument(
+        "--expert", metavar="TASK", help="evaluate the scripted expert of TASK through the same loop"
+    )
+    p.add_argument(
+        "--last", type=int, default=3, help="with --ckpt_dir: how many of the last checkpoints (3)"
+    )
     p.add_argument("--episodes", type=int, default=50, help="number of episodes (50, as the paper)")
-    p.add_argument("--out", required=True, help="output folder (eval.json, episodes.jsonl, views.png, videos/)")
+    p.add_argument(
+        "--out", required=True, help="output folder (eval.json, episodes.jsonl, views.png, videos/)"
+    )
     p.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"first evaluation seed ({DEFAULT_SEED})")
-    p.add_argument("--views", default=None,
-                   help="'select' (MAE-Select's choice), a camera, or cameras 'a,b' forced on every chunk")
+    p.add_argument(
+        "--views",
+        default=None,
+        help="'select' (MAE-Select's choice), a camera, or cameras 'a,b' forced on every chunk",
+    )
     p.add_argument("--task", default=None, help="the task, when the checkpoint does not name one")
     p.add_argument("--video", action="store_true", help="write an mp4 per episode (all candidate cameras)")
-    p.add_argument("--video-cameras", default=None,
-                   help="cameras shown in the videos: the policy's cameras (default), 'all', or 'a,b'")
+    p.add_argument(
+        "--video-cameras",
+        default=None,
+        help="cameras shown in the videos: the policy's cameras (default), 'all', or 'a,b'",
+    )
     p.add_argument("--video-size", type=int, default=None, help="side of each camera in the videos")
-    p.add_argument("--temporal-ensemble", type=float, default=None, metavar="K",
-                   help="ACT's temporal ensembling with weights exp(-K*i) (ACT: 0.01); queries the policy "
-                        "every step (MAE-Select then selects a view every step)")
+    p.add_argument(
+        "--temporal-ensemble",
+        type=float,
+        default=None,
+        metavar="K",
+        help="ACT's temporal ensembling with weights exp(-K*i) (ACT: 0.01); queries the policy "
+        "every step (MAE-Select then selects a view every step)",
+    )
     p.add_argument("--device", default="cpu", help="torch device of the policy (cpu, cuda, cuda:1)")
     p.add_argument("--fresh", action="store_true", help="ignore finished episodes in --out (no resume)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -89,7 +114,9 @@ def last_checkpoints(ckpt_dir: str | Path, n: int) -> list[Path]:
         found = sorted(root.rglob("*.ckpt"))
         parents = sorted({f.parent for f in found})
         if len(parents) > 1:
-            raise EvalError(f"{root} holds checkpoints of several runs: {[str(p) for p in parents]}; pick one")
+            raise EvalError(
+                f"{root} holds checkpoints of several runs: {[str(p) for p in parents]}; pick one"
+            )
         files = found
     if not files:
         raise EvalError(f"no .ckpt file in {root}")
@@ -130,7 +157,7 @@ def _evaluate_one(args, ckpt: Path | None, out: Path) -> dict:
         temporal_ensemble=args.temporal_ensemble,
         video_cameras=args.video_cameras,
         video_size=args.video_size,
-        checkpoint=None if ckpt is None else str(ckpt),
+        checkpoint=None if ckpt is None else str(ckpt.resolve()),
         resume=not args.fresh,
     )
 
@@ -168,8 +195,14 @@ def main(argv: list[str] | None = None) -> int:
             "rule": f"best success rate of the last {len(results)} checkpoint(s); ties to the later",
             "best": best_ckpt.stem,
             "candidates": [
-                {"checkpoint": str(c), "dir": str(d), "successes": r["successes"], "n_episodes": r["n_episodes"],
-                 "success_rate": r["success_rate"], "ci95": r["ci95"]}
+                {
+                    "checkpoint": str(c),
+                    "dir": str(d),
+                    "successes": r["successes"],
+                    "n_episodes": r["n_episodes"],
+                    "success_rate": r["success_rate"],
+                    "ci95": r["ci95"],
+                }
                 for c, d, r in results
             ],
         }

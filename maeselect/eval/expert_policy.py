@@ -33,7 +33,9 @@ class ExpertPolicy:
     train_seeds: tuple[int, ...] = ()
     """The expert learnt from no demonstrations: no evaluation seed can overlap them."""
 
-    def __init__(self, task_id: str, views: list[str] | None = None, chunk_size: int = 100, image_size: int = 32):
+    def __init__(
+        self, task_id: str, views: list[str] | None = None, chunk_size: int = 100, image_size: int = 32
+    ):
         self._planner = registry.make(task_id)
         self.task = task_id
         self.cameras: list[str] = list(self._planner.cameras)

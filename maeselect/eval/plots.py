@@ -25,8 +25,9 @@ def views_per_step(record: dict) -> list[list[str]]:
     return out[: record["steps"]]
 
 
-def plot_views(records: Sequence[dict], cameras: Sequence[str], path: str | Path, episode_len: int,
-               title: str = "") -> Path:
+def plot_views(
+    records: Sequence[dict], cameras: Sequence[str], path: str | Path, episode_len: int, title: str = ""
+) -> Path:
     """Draw the chosen views of ``records`` (eval.json episode entries) to the PNG ``path``."""
     import matplotlib
 
@@ -47,27 +48,46 @@ def plot_views(records: Sequence[dict], cameras: Sequence[str], path: str | Path
     colors = plt.get_cmap("tab10").colors
     n = len(records)
     fig, (ax_frac, ax_ep) = plt.subplots(
-        2, 1, figsize=(9, 2.6 + min(10.0, 0.16 * n)), sharex=True,
+        2,
+        1,
+        figsize=(9, 2.6 + min(10.0, 0.16 * n)),
+        sharex=True,
         gridspec_kw={"height_ratios": [1.0, max(1.0, min(4.0, n / 12))]},
     )
     alive = np.maximum((raster >= 0).sum(0), 1)
     ts = np.arange(episode_len)
     for ci, cam in enumerate(cameras):
-        uses = np.array([[cam in steps[t] if t < len(steps) else False for t in range(episode_len)]
-                         for steps in per_step]).sum(0)
+        uses = np.array(
+            [[cam in steps[t] if t < len(steps) else False for t in range(episode_len)] for steps in per_step]
+        ).sum(0)
         ax_frac.step(ts, uses / alive, where="post", color=colors[ci % 10], label=cam)
     ax_frac.set_ylim(-0.05, 1.05)
     ax_frac.set_ylabel("fraction of\nepisodes")
     ax_frac.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8, title="camera")
     ax_frac.set_title(title or "chosen view over time")
 
-    cmap = ListedColormap(["white", *[colors[(cameras.index(lab) if lab in cameras else len(cameras) + i) % 10]
-                                      for i, lab in enumerate(labels)]])
-    ax_ep.imshow(raster + 1, aspect="auto", interpolation="nearest", cmap=cmap, vmin=0, vmax=len(labels),
-                 extent=(0, episode_len, n - 0.5, -0.5))
+    cmap = ListedColormap(
+        [
+            "white",
+            *[
+                colors[(cameras.index(lab) if lab in cameras else len(cameras) + i) % 10]
+                for i, lab in enumerate(labels)
+            ],
+        ]
+    )
+    ax_ep.imshow(
+        raster + 1,
+        aspect="auto",
+        interpolation="nearest",
+        cmap=cmap,
+        vmin=0,
+        vmax=len(labels),
+        extent=(0, episode_len, n - 0.5, -0.5),
+    )
     ax_ep.set_yticks(range(n))
-    ax_ep.set_yticklabels([f"{r['seed']} {'ok' if r['success'] else 'x'}" for r in records],
-                          fontsize=6 if n > 20 else 8)
+    ax_ep.set_yticklabels(
+        [f"{r['seed']} {'ok' if r['success'] else 'x'}" for r in records], fontsize=6 if n > 20 else 8
+    )
     ax_ep.set_xlabel("control step")
     ax_ep.set_ylabel("episode (seed, outcome)")
     handles = [plt.Rectangle((0, 0), 1, 1, color=cmap(i + 1)) for i in range(len(labels))]

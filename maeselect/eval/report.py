@@ -161,6 +161,6 @@ def summary_lines(report: dict) -> list[str]:
         f"success {report['successes']}/{report['n_episodes']} = {format_rate(report)}",
         f"stages reached: {stages}",
         f"views given to the policy (chunks): {views}; renders/step {report['renders_per_step']:.3f}",
-        f"time {report['wall_time_s']:.1f} s (physics {t['physics_s']:.1f}, rendering {t['rendering_s']:.1f}, "
-        f"policy {t['policy_s']:.1f}, video {t['video_s']:.1f})",
+        f"time {report['wall_time_s']:.1f} s (physics {t['physics_s']:.1f}, "
+        f"rendering {t['rendering_s']:.1f}, policy {t['policy_s']:.1f}, video {t['video_s']:.1f})",
     ]

@@ -17,8 +17,8 @@ frames are counted apart (``video_renders``) and never reach the policy.
 An episode succeeds when ``task.success()`` holds at any step (ACT's max reward, LeRobot's
 pc_success); all ``episode_len`` steps run, as in ACT. An episode whose simulation goes unstable
 (NaN state, a MuJoCo warning, an exception from the physics) or whose policy answers a NaN/inf
-action ends there as a *failure* with its ``reason`` (even if it had succeeded before: its states are not trustworthy), and the evaluation
-goes on; the warning counters are cleared by the next ``reset``.
+action ends there as a *failure* with its ``reason`` (even if it had succeeded before: its states
+are not trustworthy), and the evaluation goes on; the next ``reset`` clears the warning counters.
 
 Results depend on the seed only (the policy is re-seeded by ``reset(seed)``), so finished episodes
 are appended to ``episodes.jsonl`` as they end and a rerun with the same settings resumes from them.
@@ -80,7 +80,9 @@ def parse_views(spec: str | Sequence[str] | None) -> str | list[str] | None:
     else:
         names = [str(s).strip() for s in spec]
     if not names or any(not n for n in names):
-        raise EvalError(f"--views {spec!r}: give 'select', a camera or comma-separated cameras (no empty names)")
+        raise EvalError(
+            f"--views {spec!r}: give 'select', a camera or comma-separated cameras (no empty names)"
+        )
     if len(set(names)) != len(names):
         raise EvalError(f"--views {spec!r} names a camera twice")
     return names
@@ -105,7 +107,8 @@ def check_compatible(policy, task: Task, views: str | Sequence[str] | None = Non
     policy_task = getattr(policy, "task", None)
     if policy_task is not None and policy_task != task.task_id:
         raise EvalError(
-            f"the policy ({name}) was trained on task {policy_task!r}; it cannot be evaluated on {task.task_id!r}"
+            f"the policy ({name}) was trained on task {policy_task!r}; "
+            f"it cannot be evaluated on {task.task_id!r}"
         )
     cameras = list(getattr(policy, "cameras", None) or [])
     if not cameras:
@@ -145,10 +148,13 @@ def check_compatible(policy, task: Task, views: str | Sequence[str] | None = Non
         return None
     bad = [v for v in spec if v not in cameras]
     if bad:
-        raise EvalError(f"--views: camera(s) {bad} unknown to the policy; valid --views: {view_choices(policy)}")
+        raise EvalError(
+            f"--views: camera(s) {bad} unknown to the policy; valid --views: {view_choices(policy)}"
+        )
     if selecting and len(spec) != 1:
         raise EvalError(
-            f"--views {','.join(spec)}: MAE-Select acts on one camera a chunk; force one of {cameras} or 'select'"
+            f"--views {','.join(spec)}: MAE-Select acts on one camera a chunk; "
+            f"force one of {cameras} or 'select'"
         )
     if not selecting and not getattr(policy, "image_free", False) and set(spec) != set(own_views or cameras):
         raise EvalError(
@@ -336,8 +342,8 @@ def run_episode(
         t0 = time.perf_counter()
         obs = task.observe(wanted, size)
         t_render += time.perf_counter() - t0
-    if frames is not None:
-        record_frame(wanted)  # the final state
+    if frames is not None and rec.reason is None:
+        record_frame(wanted)  # the final state (not after a failure: it may not be renderable)
     rec.steps = t
     rec.success = solved and rec.reason is None
     rec.video_renders = video_renders
@@ -365,7 +371,8 @@ def _read_partial(path: Path, header: dict) -> dict[int, dict]:
     if old != header:
         diff = sorted(k for k in set(header) | set(old or {}) if (old or {}).get(k) != header.get(k))
         raise EvalError(
-            f"{path} holds episodes of an evaluation with other settings ({', '.join(diff) or 'unreadable header'}); "
+            f"{path} holds episodes of an evaluation with other settings "
+            f"({', '.join(diff) or 'unreadable header'}); "
             "use another --out folder, or delete the file to start afresh"
         )
     done: dict[int, dict] = {}
@@ -417,7 +424,7 @@ def evaluate(
             candidate views), ``"all"`` for every task camera, or a list.
         temporal_ensemble: ACT's k to query every step and ensemble chunks; None (default) off.
             With MAE-Select the view then follows the selector's choice at every step.
-        checkpoint: the checkpoint path to report.
+        checkpoint: the checkpoint path to report (default ``policy.checkpoint`` when it has one).
         resume: reuse finished episodes of an earlier run with the same settings in ``out_dir``.
         plot: draw views.png.
     Returns:
@@ -434,12 +441,18 @@ def evaluate(
             raise EvalError(f"--temporal-ensemble k must be >= 0; got {temporal_ensemble}")
         vcams = _video_cameras(policy, task, video_cameras) if video else None
         selecting = bool(getattr(policy, "selecting", False))
+        if forced is not None:
+            mode, shown = "forced", forced
+        elif selecting:
+            mode, shown = "select", "select"
+        else:
+            mode, shown = "fixed", list(getattr(policy, "views", None) or policy.cameras)
         header = {
             "task": task.task_id,
             "method": str(getattr(policy, "method", type(policy).__name__)),
-            "checkpoint": None if checkpoint is None else str(checkpoint),
-            "views": forced if forced is not None else ("select" if selecting else list(policy.views)),
-            "views_mode": "forced" if forced is not None else ("select" if selecting else "fixed"),
+            "checkpoint": str(checkpoint) if checkpoint is not None else getattr(policy, "checkpoint", None),
+            "views": shown,
+            "views_mode": mode,
             "cameras": list(policy.cameras),
             "image_size": int(policy.image_size),
             "chunk_size": int(policy.chunk_size),
@@ -470,8 +483,16 @@ def evaluate(
             for seed in seeds:
                 if seed in records:
                     continue
-                rec, frames = run_episode(policy, task, seed, forced, vcams, video_size, temporal_ensemble,
-                                          on_query=lambda t, s=seed: status(s, t))
+                rec, frames = run_episode(
+                    policy,
+                    task,
+                    seed,
+                    forced,
+                    vcams,
+                    video_size,
+                    temporal_ensemble,
+                    on_query=lambda t, s=seed: status(s, t),
+                )
                 if frames is not None:
                     from maeselect.eval.video import write_video
 
@@ -492,8 +513,13 @@ def evaluate(
             if complete and plot and ordered:
                 from maeselect.eval.plots import plot_views
 
-                plot_views(ordered, list(policy.cameras), out / PLOT_FILE, episode_len=task.episode_len,
-                           title=f"{task.task_id} · {header['method']}")
+                plot_views(
+                    ordered,
+                    list(policy.cameras),
+                    out / PLOT_FILE,
+                    episode_len=task.episode_len,
+                    title=f"{task.task_id} · {header['method']}",
+                )
                 result["plot"] = PLOT_FILE
             # A partial eval.json (complete: false) when interrupted; the jsonl resumes the run.
             if ordered:

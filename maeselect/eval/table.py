@@ -31,9 +31,19 @@ FAMILIES = {
     "mae/act": "MAE-ACT",
     "mae_encoder/act": "MAE-Encoder (ACT)",
 }
-ROW_ORDER = ["Diffusion Policy", "MAE-Encoder", "MAE-Diffusion", "ACT", "MAE-Encoder (ACT)", "MAE-ACT",
-             "MAE-Select (fixed view)", "MAE-Select", "MAE-Select (ACT, fixed view)", "MAE-Select (ACT)",
-             "Scripted expert"]
+ROW_ORDER = [
+    "Diffusion Policy",
+    "MAE-Encoder",
+    "MAE-Diffusion",
+    "ACT",
+    "MAE-Encoder (ACT)",
+    "MAE-ACT",
+    "MAE-Select (fixed view)",
+    "MAE-Select",
+    "MAE-Select (ACT, fixed view)",
+    "MAE-Select (ACT)",
+    "Scripted expert",
+]
 SELECT_COLUMN = "select"
 
 
@@ -68,7 +78,9 @@ def row_and_column(report: dict) -> tuple[str, str]:
         return "Scripted expert", view_label(report["views"])
     selecting = (len(parts) >= 3 and parts[2] == "select") or mode == "select"
     if selecting:
-        tags = (["ACT"] if len(parts) >= 2 and parts[1] == "act" else []) + (["fixed view"] if mode == "forced" else [])
+        tags = (["ACT"] if len(parts) >= 2 and parts[1] == "act" else []) + (
+            ["fixed view"] if mode == "forced" else []
+        )
         name = "MAE-Select" + (f" ({', '.join(tags)})" if tags else "")
         return name, (view_label(report["views"]) if mode == "forced" else SELECT_COLUMN)
     family = "/".join(parts[:2]) if len(parts) >= 3 else method
@@ -82,7 +94,9 @@ def load(paths: list[str | Path]) -> list[dict]:
             report = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError) as e:
             raise TableError(f"cannot read {path}: {e}") from e
-        missing = [k for k in ("task", "method", "views", "success_rate", "ci95", "n_episodes") if k not in report]
+        missing = [
+            k for k in ("task", "method", "views", "success_rate", "ci95", "n_episodes") if k not in report
+        ]
         if missing:
             raise TableError(f"{path} lacks {missing}: not an eval.json of maeselect")
         report["_path"] = str(path)
@@ -109,7 +123,8 @@ def make_table(reports: list[dict]) -> str:
         key = (row, r["task"], col)
         if key in cells:
             raise TableError(
-                f"two results for {row} / {r['task']} / {col}: {cells[key]['_path']} and {r['_path']}; pass one"
+                f"two results for {row} / {r['task']} / {col}: "
+                f"{cells[key]['_path']} and {r['_path']}; pass one"
             )
         cells[key] = r
         t = tasks.setdefault(r["task"], {"columns": set(), "cameras": []})
@@ -120,12 +135,16 @@ def make_table(reports: list[dict]) -> str:
     header = ["Method"]
     layout: list[tuple[str, str]] = []
     known = list(registry.TASKS)  # the paper's order of tasks, then any others by name
-    tasks = dict(sorted(tasks.items(), key=lambda kv: (known.index(kv[0]) if kv[0] in known else len(known), kv[0])))
+    tasks = dict(
+        sorted(tasks.items(), key=lambda kv: (known.index(kv[0]) if kv[0] in known else len(known), kv[0]))
+    )
     for task, t in tasks.items():
         cols = _column_order(t["columns"], t["cameras"]) or [SELECT_COLUMN]
         layout.extend((task, c) for c in cols)
         header.extend(f"{task}: {c}" for c in cols)
-    rows = sorted({k[0] for k in cells}, key=lambda n: (ROW_ORDER.index(n) if n in ROW_ORDER else len(ROW_ORDER), n))
+    rows = sorted(
+        {k[0] for k in cells}, key=lambda n: (ROW_ORDER.index(n) if n in ROW_ORDER else len(ROW_ORDER), n)
+    )
     best = {task: max(r["success_rate"] for (_, tk, _), r in cells.items() if tk == task) for task in tasks}
 
     def cell(r: dict) -> str:
@@ -149,8 +168,10 @@ def make_table(reports: list[dict]) -> str:
         lines.append("| " + " | ".join(out) + " |")
     ns = sorted({r["n_episodes"] for r in reports})
     n_text = f"{ns[0]} episodes per cell" if len(ns) == 1 else f"{ns[0]}-{ns[-1]} episodes per cell"
-    notes = (f"Success rate [Wilson 95% interval], {n_text}. MAE-Select selects one view per chunk; its "
-             "result spans its task's columns. – = not evaluated; bold = best of the task.")
+    notes = (
+        f"Success rate [Wilson 95% interval], {n_text}. MAE-Select selects one view per chunk; its "
+        "result spans its task's columns. – = not evaluated; bold = best of the task."
+    )
     return "\n".join(lines) + "\n\n" + notes + "\n"
 
 

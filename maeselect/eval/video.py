@@ -58,8 +58,15 @@ def write_video(path: str | Path, frames: Sequence[np.ndarray], fps: int) -> Pat
     tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
     try:
         # macro_block_size=1: keep the size (the default 16 rescales small frames with a warning).
-        with imageio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264",
-                                pixelformat="yuv420p", macro_block_size=1) as writer:
+        with imageio.get_writer(
+            tmp,
+            format="FFMPEG",
+            mode="I",
+            fps=fps,
+            codec="libx264",
+            pixelformat="yuv420p",
+            macro_block_size=1,
+        ) as writer:
             for frame in frames:
                 writer.append_data(_even(frame))
         os.replace(tmp, path)

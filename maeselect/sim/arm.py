@@ -36,7 +36,9 @@ WRIST_TO_EE = 0.09
 HOME_QPOS = np.array([0.0, 0.0, 0.8, 0.0, -0.8, 0.0, 1.0])
 """Reset pose (7,): gripper horizontal, open, about 0.24 m in front of the base and 0.18 m up."""
 
-JOINT_RANGES: tuple[tuple[float, float], ...] = ((-3.1, 3.1), (-1.9, 1.9), (-2.3, 2.3), (-3.1, 3.1), (-2.2, 2.2), (-3.1, 3.1))
+JOINT_RANGES: tuple[tuple[float, float], ...] = (
+    (-3.1, 3.1), (-1.9, 1.9), (-2.3, 2.3), (-3.1, 3.1), (-2.2, 2.2), (-3.1, 3.1)
+)
 """Limits (rad) of the arm joints, also the ranges of their servo targets."""
 ACTION_DIM = 7
 STATE_DIM = 7
@@ -62,6 +64,7 @@ def arm_mjcf(base_pos: Sequence[float] = (0.0, 0.0, 0.0)) -> dict[str, str]:
     ``base_pos`` on the table surface), ``actuator``, ``contact`` (exclusions)."""
     fx, fy, fz = FINGER_HALF
     bx, by, bz = base_pos
+    lim = {j: f"{lo} {hi}" for j, (lo, hi) in zip(ARM_JOINTS, JOINT_RANGES, strict=True)}
     wrist_cam = lookat_xyaxes((-0.02, 0.0, 0.05), (0.12, 0.0, -0.01))
     default = f"""
     <default class="arm">
@@ -78,22 +81,22 @@ def arm_mjcf(base_pos: Sequence[float] = (0.0, 0.0, 0.0)) -> dict[str, str]:
     <body name="arm_base" pos="{bx} {by} {bz}" childclass="arm">
       <geom name="base_geom" type="cylinder" size="0.055 0.02" pos="0 0 0.02" rgba="0.15 0.15 0.17 1"/>
       <body name="waist_link" pos="0 0 0.04" gravcomp="1">
-        <joint name="waist" axis="0 0 1" range="-3.1 3.1"/>
+        <joint name="waist" axis="0 0 1" range="{lim["waist"]}"/>
         <geom name="waist_geom" type="cylinder" size="0.04 0.04" pos="0 0 0.04"/>
         <body name="upper_arm_link" pos="0 0 {SHOULDER_HEIGHT - 0.04}" gravcomp="1">
-          <joint name="shoulder" axis="0 1 0" range="-1.9 1.9"/>
+          <joint name="shoulder" axis="0 1 0" range="{lim["shoulder"]}"/>
           <geom name="upper_arm_geom" fromto="0 0 0 0 0 {UPPER_ARM}" size="0.022"/>
           <body name="forearm_link" pos="0 0 {UPPER_ARM}" gravcomp="1">
-            <joint name="elbow" axis="0 1 0" range="-2.3 2.3"/>
+            <joint name="elbow" axis="0 1 0" range="{lim["elbow"]}"/>
             <geom name="forearm_geom" fromto="0 0 0 0.12 0 0" size="0.02"/>
             <body name="forearm_roll_link" pos="0.12 0 0" gravcomp="1">
-              <joint name="forearm_roll" axis="1 0 0" range="-3.1 3.1"/>
+              <joint name="forearm_roll" axis="1 0 0" range="{lim["forearm_roll"]}"/>
               <geom name="forearm_roll_geom" fromto="0 0 0 {FOREARM - 0.12} 0 0" size="0.018"/>
               <body name="wrist_link" pos="{FOREARM - 0.12} 0 0" gravcomp="1">
-                <joint name="wrist_angle" axis="0 1 0" range="-2.2 2.2"/>
+                <joint name="wrist_angle" axis="0 1 0" range="{lim["wrist_angle"]}"/>
                 <geom name="wrist_geom" fromto="0 0 0 0.03 0 0" size="0.016"/>
                 <body name="gripper_link" pos="0.04 0 0" gravcomp="1">
-                  <joint name="wrist_rotate" axis="1 0 0" range="-3.1 3.1"/>
+                  <joint name="wrist_rotate" axis="1 0 0" range="{lim["wrist_rotate"]}"/>
                   <geom name="palm_geom" type="box" size="0.01 0.06 0.014" pos="0.01 0 0"/>
                   <site name="ee" pos="{WRIST_TO_EE - 0.04} 0 0" size="0.005" rgba="1 0 1 0"/>
                   <camera name="wrist" pos="-0.02 0 0.05" xyaxes="{wrist_cam}" fovy="75"/>

@@ -138,7 +138,9 @@ class BoxTask(Task):
         self._box_qadr = m.joint("box_joint").qposadr[0]
         self._box_dadr = m.joint("box_joint").dofadr[0]
         self._container_mocap = m.body_mocapid[m.body("container").id]
-        self._distractor_qadr = [m.joint(f"distractor{i}_joint").qposadr[0] for i in range(self.num_distractors)]
+        self._distractor_qadr = [
+            m.joint(f"distractor{i}_joint").qposadr[0] for i in range(self.num_distractors)
+        ]
 
     # -- variant hooks ----------------------------------------------------------------------------
     def _container_geoms(self) -> list[str]:
@@ -222,11 +224,14 @@ class BoxTask(Task):
             if self._distractor_ok(xy, layout):
                 layout.distractors.append((xy, float(rng.uniform(-np.pi, np.pi))))
         if len(layout.distractors) < self.num_distractors:
-            raise RuntimeError(f"{self.task_id}: no room for {self.num_distractors} distractors in {dx0, dx1, dy0, dy1}")
+            raise RuntimeError(
+                f"{self.task_id}: no room for {self.num_distractors} distractors; widen distractor_region"
+            )
         return layout
 
     def _distractor_ok(self, xy: np.ndarray, layout: Layout) -> bool:
-        if min(np.linalg.norm(xy - p) for p in [layout.box_xy] + [d for d, _ in layout.distractors]) < MIN_GAP:
+        others = [layout.box_xy] + [d for d, _ in layout.distractors]
+        if min(np.linalg.norm(xy - p) for p in others) < MIN_GAP:
             return False
         c, s = np.cos(layout.container_yaw), np.sin(layout.container_yaw)
         rel = xy - layout.container_xy
@@ -373,7 +378,8 @@ class BoxInCabinetTask(BoxTask):
         ]
 
     def _inside(self, local: np.ndarray) -> bool:
-        return bool(abs(local[0]) < self.depth / 2 and abs(local[1]) < self.width / 2 and local[2] < self.height)
+        d, w = self.depth / 2, self.width / 2
+        return bool(abs(local[0]) < d and abs(local[1]) < w and local[2] < self.height)
 
     def _place_waypoints(self, t: int, layout: Layout) -> list[Waypoint]:
         inside = np.array([*layout.container_xy, self.carry_z])

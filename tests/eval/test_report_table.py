@@ -13,8 +13,8 @@ from maeselect.eval.report import format_rate, stage_fractions, view_counts, wil
 @pytest.mark.parametrize(
     ("k", "n", "lo", "hi"),
     [
-        # Reference values of the Wilson score interval at z = 1.96 (e.g. Newcombe 1998, Table I;
-        # 26/50 worked by hand: centre 0.5584, half-width 0.1437, denominator 1.0768).
+        # 81/263 is Newcombe (1998)'s worked example (Wilson 0.2553-0.3662); the others worked by hand
+        # at z = 1.96, e.g. 26/50: centre 0.5584, half-width 0.1437, denominator 1.0768.
         (5, 10, 0.2366, 0.7634),
         (0, 10, 0.0, 0.2775),
         (10, 10, 0.7225, 1.0),
@@ -36,7 +36,11 @@ def test_wilson_interval_edges():
 
 def test_stage_fractions_and_view_counts():
     assert stage_fractions([0, 1, 4, 2, 4], ("touched", "lifted", "in", "inserted")) == {
-        "touched": 0.8, "lifted": 0.6, "in": 0.4, "inserted": 0.4}
+        "touched": 0.8,
+        "lifted": 0.6,
+        "in": 0.4,
+        "inserted": 0.4,
+    }
     counts = view_counts([[["top"], ["left"]], [["left"], ["left"], ["top"]]], ["top", "left"])
     assert counts["overall"] == {"top": 2, "left": 3}
     assert counts["per_chunk"] == [{"top": 1, "left": 1}, {"top": 0, "left": 2}, {"top": 1, "left": 0}]
@@ -45,9 +49,22 @@ def test_stage_fractions_and_view_counts():
 def write_report(path, task, method, views, mode, k, n, cameras):
     lo, hi = wilson_interval(k, n)
     path.mkdir(parents=True)
-    (path / "eval.json").write_text(json.dumps({
-        "task": task, "method": method, "views": views, "views_mode": mode, "cameras": cameras,
-        "n_episodes": n, "successes": k, "success_rate": k / n, "ci95": [lo, hi], "complete": True}))
+    (path / "eval.json").write_text(
+        json.dumps(
+            {
+                "task": task,
+                "method": method,
+                "views": views,
+                "views_mode": mode,
+                "cameras": cameras,
+                "n_episodes": n,
+                "successes": k,
+                "success_rate": k / n,
+                "ci95": [lo, hi],
+                "complete": True,
+            }
+        )
+    )
 
 
 def test_table_has_the_shape_of_table_1(tmp_path, capsys):
@@ -62,12 +79,16 @@ def test_table_has_the_shape_of_table_1(tmp_path, capsys):
         ("box_sel", "box_in_bin", "mae/diffusion/select", "select", "select", 44, 50),
     ]
     for name, task, method, views, mode, k, n in runs:
-        write_report(tmp_path / name, task, method, views, mode, k, n, cams if task == "insertion" else ["top", "left"])
+        write_report(
+            tmp_path / name, task, method, views, mode, k, n, cams if task == "insertion" else ["top", "left"]
+        )
     assert table.main([str(tmp_path), "--out", str(tmp_path / "t.md")]) == 0
     text = capsys.readouterr().out
     assert (tmp_path / "t.md").read_text() == text
     lines = text.splitlines()
-    assert lines[0] == ("| Method | insertion: top | insertion: front | insertion: top+front | box_in_bin: select |")
+    assert lines[0] == (
+        "| Method | insertion: top | insertion: front | insertion: top+front | box_in_bin: select |"
+    )
     assert lines[1] == "|---|:---:|:---:|:---:|:---:|"
     assert lines[2] == "| Diffusion Policy | 42% [29, 56] | 44% [31, 58] | 50% [37, 63] | – |"
     assert lines[3] == "| MAE-Diffusion | 48% [35, 61] | – | – | – |"

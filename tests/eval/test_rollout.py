@@ -13,12 +13,49 @@ from maeselect.eval import EvalError, ExpertPolicy, check_compatible, check_seed
 from maeselect.eval.ensemble import TemporalEnsemble
 from maeselect.sim import registry
 
-EPISODE_FIELDS = {"seed", "success", "max_reward", "steps", "views", "chunk_starts", "renders", "video_renders",
-                  "reason", "wall_time_s", "timing", "video"}
-REPORT_FIELDS = {"task", "method", "checkpoint", "views", "views_mode", "cameras", "complete", "n_episodes",
-                 "successes", "success_rate", "ci95", "mean_max_reward", "max_reward", "stage_fractions",
-                 "view_counts", "renders", "renders_per_step", "video_renders", "steps", "episode_len",
-                 "abnormal_episodes", "wall_time_s", "timing", "seeds", "settings", "episodes", "plot"}
+EPISODE_FIELDS = {
+    "seed",
+    "success",
+    "max_reward",
+    "steps",
+    "views",
+    "chunk_starts",
+    "renders",
+    "video_renders",
+    "reason",
+    "wall_time_s",
+    "timing",
+    "video",
+}
+REPORT_FIELDS = {
+    "task",
+    "method",
+    "checkpoint",
+    "views",
+    "views_mode",
+    "cameras",
+    "complete",
+    "n_episodes",
+    "successes",
+    "success_rate",
+    "ci95",
+    "mean_max_reward",
+    "max_reward",
+    "stage_fractions",
+    "view_counts",
+    "renders",
+    "renders_per_step",
+    "video_renders",
+    "steps",
+    "episode_len",
+    "abnormal_episodes",
+    "wall_time_s",
+    "timing",
+    "seeds",
+    "settings",
+    "episodes",
+    "plot",
+}
 
 
 def replay_success(task_id: str, seed: int) -> tuple[bool, float]:
@@ -58,8 +95,14 @@ def test_expert_reproduces_success_on_a_real_task(task_id, tmp_path):
     except (ImportError, AttributeError) as e:  # the task is being written by another helper
         pytest.skip(f"task {task_id} not available yet: {e}")
     seeds = [0, 1]
-    report = evaluate(ExpertPolicy(task_id, chunk_size=100, image_size=32), task_id, seeds, tmp_path,
-                      progress=False, plot=False)
+    report = evaluate(
+        ExpertPolicy(task_id, chunk_size=100, image_size=32),
+        task_id,
+        seeds,
+        tmp_path,
+        progress=False,
+        plot=False,
+    )
     direct = [replay_success(task_id, s) for s in seeds]
     assert [e["success"] for e in report["episodes"]] == [d[0] for d in direct]
     assert [e["max_reward"] for e in report["episodes"]] == [d[1] for d in direct]
@@ -83,8 +126,9 @@ def test_only_the_selected_camera_is_rendered(tiny, tmp_path):
     assert len(used) >= 2
 
     # Recording video renders every camera each step for the video only; the policy's count is unchanged.
-    video = evaluate(RuleSelectPolicy(tiny, chunk_size=20), tiny, range(2), tmp_path / "v", video=True,
-                     progress=False)
+    video = evaluate(
+        RuleSelectPolicy(tiny, chunk_size=20), tiny, range(2), tmp_path / "v", video=True, progress=False
+    )
     assert strip_times(video["episodes"])[0]["views"] == strip_times(report["episodes"])[0]["views"]
     for ep in video["episodes"]:
         assert ep["renders"] == len(ep["views"])
@@ -104,8 +148,14 @@ def test_fixed_two_views_render_two_frames_a_chunk(tiny, tmp_path):
 
 
 def test_eval_json_has_every_field(tiny, tmp_path):
-    report = evaluate(RuleSelectPolicy(tiny, chunk_size=20), tiny, range(3), tmp_path, progress=False,
-                      checkpoint="some.ckpt")
+    report = evaluate(
+        RuleSelectPolicy(tiny, chunk_size=20),
+        tiny,
+        range(3),
+        tmp_path,
+        progress=False,
+        checkpoint="some.ckpt",
+    )
     on_disk = json.loads((tmp_path / "eval.json").read_text())
     assert on_disk == json.loads(json.dumps(report))
     assert REPORT_FIELDS <= set(on_disk)
@@ -255,13 +305,22 @@ def test_interrupted_evaluation_resumes(tiny, tmp_path):
     resumed_policy = InterruptingPolicy(tiny, stop_seed=-1, chunk_size=20)
     resumed = evaluate(resumed_policy, tiny, seeds, tmp_path / "r", progress=False, plot=False)
     assert resumed_policy.resets == [3, 4, 5]  # finished episodes were not rerun
-    fresh = evaluate(ExpertPolicy(tiny, chunk_size=20), tiny, seeds, tmp_path / "f", progress=False, plot=False)
+    fresh = evaluate(
+        ExpertPolicy(tiny, chunk_size=20), tiny, seeds, tmp_path / "f", progress=False, plot=False
+    )
     assert resumed["complete"] and strip_times(resumed["episodes"]) == strip_times(fresh["episodes"])
 
     with pytest.raises(EvalError, match="other settings.*chunk_size"):
         evaluate(ExpertPolicy(tiny, chunk_size=30), tiny, seeds, tmp_path / "r", progress=False)
-    again = evaluate(ExpertPolicy(tiny, chunk_size=30), tiny, seeds, tmp_path / "r", progress=False,
-                     plot=False, resume=False)
+    again = evaluate(
+        ExpertPolicy(tiny, chunk_size=30),
+        tiny,
+        seeds,
+        tmp_path / "r",
+        progress=False,
+        plot=False,
+        resume=False,
+    )
     assert again["settings"]["chunk_size"] == 30
 
 
@@ -275,8 +334,15 @@ def test_temporal_ensemble_weights_and_loop(tiny, tmp_path):
     with pytest.raises(ValueError, match="covers step 4"):
         ens.action(4)
 
-    report = evaluate(ExpertPolicy(tiny, chunk_size=20), tiny, [0, 3], tmp_path, progress=False, plot=False,
-                      temporal_ensemble=0.01)
+    report = evaluate(
+        ExpertPolicy(tiny, chunk_size=20),
+        tiny,
+        [0, 3],
+        tmp_path,
+        progress=False,
+        plot=False,
+        temporal_ensemble=0.01,
+    )
     plain = [replay_success(tiny, s) for s in (0, 3)]
     assert [e["success"] for e in report["episodes"]] == [p[0] for p in plain]  # identical chunks average out
     for ep in report["episodes"]:

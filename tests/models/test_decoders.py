@@ -11,8 +11,8 @@ from maeselect.models.decoders.diffusion import fill_padding
 B, D, S, A, T = 6, 16, 3, 2, 8
 
 TINY = {
-    "diffusion": dict(d_model=32, depth=2, heads=4, dropout=0.0),
-    "act": dict(hidden_dim=32, heads=4, encoder_layers=1, memory_layers=1, decoder_layers=2, ffn_dim=64,
+    "diffusion": dict(hidden_dim=32, layers=2, heads=4, dropout=0.0),
+    "act": dict(hidden_dim=32, heads=4, encoder_layers=1, memory_layers=1, layers=2, ffn_dim=64,
                 dropout=0.0, latent_dim=4),
 }
 # (learning rate, steps) that overfit a single batch on this machine's 2 cores in a few seconds.
@@ -184,7 +184,7 @@ def test_act_latent_is_zero_at_inference():
 
 @pytest.mark.parametrize("layer", [0, -1])
 def test_act_uses_every_decoder_layer(layer):
-    model = make("act", decoder_layers=3).eval()
+    model = make("act", layers=3).eval()
     context, qpos, _, _ = batch()
     before = model.sample(context, qpos)
     with torch.no_grad():
@@ -194,7 +194,7 @@ def test_act_uses_every_decoder_layer(layer):
 
 
 def test_act_every_decoder_layer_gets_gradient():
-    model = make("act", decoder_layers=3)
+    model = make("act", layers=3)
     loss, _ = model.loss(*batch())
     loss.backward()
     for i, layer in enumerate(model.decoder.layers):

@@ -39,6 +39,13 @@ def _hold(task, steps: int = 5) -> list:
     return [task.step(arm_lib.HOME_QPOS) for _ in range(steps)]
 
 
+def _arm_at(task, pos: np.ndarray, gripper: float) -> np.ndarray:
+    """7-D arm command putting the level gripper's ``ee`` at ``pos`` (IK from the reset pose)."""
+    q, err = task.arm.solve_ik(pos, arm_lib.radial_quat(pos[:2]), arm_lib.HOME_QPOS)
+    assert err < 1e-4
+    return np.append(q, gripper)
+
+
 def _red_fraction(img: np.ndarray) -> float:
     r, g, b = (img[..., i].astype(int) for i in range(3))
     return float(((r > 110) & (g < 80) & (b < 80) & (r > 2 * g)).mean())
@@ -165,26 +172,37 @@ def test_box_on_cabinet_roof_does_not_count(cabinet):
     assert not any(r.success for r in results)
 
 
+def test_box_in_cabinet_still_held_does_not_count(cabinet):
+    t = cabinet
+    t.reset(6)
+    c = t.container_point([0.0, 0.0, 0.0])
+    yaw = float(np.arctan2(c[1], c[0]))
+    hold = _arm_at(t, np.array([c[0], c[1], t.grasp_z]), 1.0)
+    t.arm.set_qpos(t.data, hold)
+    t.set_box_pose(np.array([c[0], c[1], box_tasks.BOX_HALF]), yaw=yaw)
+    hold[6] = 0.0
+    results = [t.step(hold) for _ in range(25)]
+    assert results[0].success  # resting inside, the fingers still on their way
+    assert all(t._finger_touch(t._box_geom)) and t.reward() == 2  # inside, resting, but held ...
+    assert not any(r.success for r in results[-10:])  # ... does not count
+    hold[6] = 1.0
+    assert any(t.step(hold).success for _ in range(25))  # let go: placed
+
+
 def test_reward_stages_on_crafted_states(cabinet):
     """Open gripper around the box -> reached; a sudden close -> grasped; raise it -> lifted."""
     t = cabinet
     t.reset(0)
     assert t.reward() == 0
     box = t.data.xpos[t._box_body].copy()
-
-    def arm_at(pos, gripper):
-        q, err = t.arm.solve_ik(pos, arm_lib.radial_quat(pos[:2]), arm_lib.HOME_QPOS)
-        assert err < 1e-4
-        return np.append(q, gripper)
-
-    grasp = arm_at(np.array([box[0], box[1], t.grasp_z]), 1.0)
+    grasp = _arm_at(t, np.array([box[0], box[1], t.grasp_z]), 1.0)
     t.arm.set_qpos(t.data, grasp)
     mujoco.mj_forward(t.model, t.data)
     assert t.reward() == 1
     grasp[6] = 0.0
     rewards = [t.step(grasp).reward for _ in range(25)]
     assert rewards[-1] == 2 and t.get_qpos()[6] > 0.3  # the fingers stop on the box, not through it
-    lift = arm_at(np.array([box[0], box[1], t.grasp_z + 0.06]), 0.0)
+    lift = _arm_at(t, np.array([box[0], box[1], t.grasp_z + 0.06]), 0.0)
     for i in range(1, 21):  # raise it over 0.4 s
         r = t.step(grasp + (lift - grasp) * i / 20)
     assert r.reward == 3 and t.data.xpos[t._box_body][2] > box[2] + 0.04

@@ -30,7 +30,7 @@ class ACTDecoder(ActionDecoder):
         heads: attention heads (8).
         encoder_layers: layers of the CVAE style encoder (4).
         memory_layers: layers of the transformer encoder over the memory (4; ACT's ``enc_layers``).
-        decoder_layers: layers of the query decoder (7), all of them used.
+        layers: layers of the query decoder (7), all of them used.
         ffn_dim: feed-forward width (3200).
         dropout: dropout (0.1).
         latent_dim: size of the style latent z (32).
@@ -48,7 +48,7 @@ class ACTDecoder(ActionDecoder):
         heads: int = 8,
         encoder_layers: int = 4,
         memory_layers: int = 4,
-        decoder_layers: int = 7,
+        layers: int = 7,
         ffn_dim: int = 3200,
         dropout: float = 0.1,
         latent_dim: int = 32,
@@ -58,8 +58,8 @@ class ACTDecoder(ActionDecoder):
         super().__init__(context_dim, state_dim, action_dim, chunk_size)
         if hidden_dim % heads or hidden_dim % 2:
             raise ValueError(f"hidden_dim ({hidden_dim}) must be even and divisible by heads ({heads})")
-        if decoder_layers < 1:
-            raise ValueError(f"decoder_layers must be >= 1; got {decoder_layers}")
+        if layers < 1:
+            raise ValueError(f"layers (of the query decoder) must be >= 1; got {layers}")
         self.latent_dim = latent_dim
         self.kl_weight = kl_weight
 
@@ -92,7 +92,7 @@ class ACTDecoder(ActionDecoder):
         layer = nn.TransformerDecoderLayer(
             hidden_dim, heads, ffn_dim, dropout, activation="relu", batch_first=True, norm_first=norm_first
         )
-        self.decoder = nn.TransformerDecoder(layer, decoder_layers, norm=nn.LayerNorm(hidden_dim))
+        self.decoder = nn.TransformerDecoder(layer, layers, norm=nn.LayerNorm(hidden_dim))
         self.head = nn.Linear(hidden_dim, action_dim)
 
     def posterior(

@@ -97,10 +97,10 @@ class DiffusionDecoder(ActionDecoder):
 
     Args:
         context_dim, state_dim, action_dim, chunk_size: see :class:`ActionDecoder`.
-        d_model: denoiser width.
-        depth: number of denoiser blocks (self-attention, cross-attention, MLP).
+        hidden_dim: denoiser width.
+        layers: number of denoiser blocks (self-attention, cross-attention, MLP).
         heads: attention heads.
-        ffn_dim: MLP hidden width (default ``4 * d_model``).
+        ffn_dim: MLP hidden width (default ``4 * hidden_dim``).
         dropout: dropout inside the blocks.
         num_train_steps: K, DDPM training steps (100).
         num_inference_steps: DDIM steps at sampling (10).
@@ -114,8 +114,8 @@ class DiffusionDecoder(ActionDecoder):
         state_dim: int,
         action_dim: int,
         chunk_size: int,
-        d_model: int = 256,
-        depth: int = 8,
+        hidden_dim: int = 256,
+        layers: int = 8,
         heads: int = 4,
         ffn_dim: int | None = None,
         dropout: float = 0.1,
@@ -133,8 +133,8 @@ class DiffusionDecoder(ActionDecoder):
         self.num_train_steps = num_train_steps
         self.num_inference_steps = num_inference_steps
         self.denoiser = TransformerDenoiser(
-            context_dim, state_dim, action_dim, chunk_size, d_model, depth, heads,
-            ffn_dim or 4 * d_model, dropout,
+            context_dim, state_dim, action_dim, chunk_size, hidden_dim, layers, heads,
+            ffn_dim or 4 * hidden_dim, dropout,
         )
         schedule = dict(
             num_train_timesteps=num_train_steps,

@@ -1,0 +1,228 @@
+"""Generate the experiment configs of Tables 1-3: ``configs/<task>_<method>.yaml``.
+
+Every experiment is a task (data, cameras, chunk, epochs) times a method (observation encoder,
+decoder, selector or fixed views). Both tables live here, so the configs cannot drift apart;
+``tests/test_configs.py`` fails when a committed config differs from what this script writes.
+
+    python scripts/make_configs.py          # rewrite configs/*.yaml
+    python scripts/make_configs.py --check  # exit 1 if any differs
+
+Adding a task: one entry in TASKS (and its file in maeselect/sim/). Adding a decoder: one file in
+maeselect/models/decoders/ and one entry in DECODERS (written to configs/decoders/<name>.yaml).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = ROOT / "configs"
+
+# task id -> what the paper uses for it (Sec. 4.3): cameras (first, second), chunk T, epochs, dims.
+TASKS: dict[str, dict] = {
+    "insertion": dict(cameras=["top", "front"], chunk=100, epochs=1000, state_dim=14, action_dim=14),
+    "box_in_cabinet": dict(cameras=["top", "left"], chunk=100, epochs=1000, state_dim=7, action_dim=7),
+    "box_in_bin": dict(cameras=["top", "left"], chunk=100, epochs=1000, state_dim=7, action_dim=7),
+    "box_in_bin_disturbance": dict(cameras=["top", "left"], chunk=100, epochs=1000, state_dim=7, action_dim=7),
+}
+
+DECODERS: dict[str, dict] = {
+    # Diffusion Policy's transformer denoiser sizes; DDPM 100 steps for training, DDIM 10 to sample.
+    "diffusion": dict(
+        decoder={
+            "class_path": "maeselect.models.decoders.diffusion.DiffusionDecoder",
+            "init_args": dict(hidden_dim=256, layers=8, heads=4, dropout=0.1, num_train_steps=100,
+                              num_inference_steps=10),
+        },
+        normalization="minmax",
+        lr=1.0e-4,
+        weight_decay=1.0e-6,
+    ),
+    # ACT's defaults: width 512, 4 encoder layers, 7 decoder layers (all used), FFN 3200, KL 10.
+    "act": dict(
+        decoder={
+            "class_path": "maeselect.models.decoders.act.ACTDecoder",
+            "init_args": dict(hidden_dim=512, heads=8, encoder_layers=4, memory_layers=4, layers=7,
+                              ffn_dim=3200, dropout=0.1, latent_dim=32, kl_weight=10.0),
+        },
+        normalization="meanstd",
+        lr=1.0e-5,
+        weight_decay=1.0e-4,
+    ),
+}
+
+# method -> (observation, decoder, selector?, comment). Fixed-view methods see both cameras by
+# default; a single-view row of Table 1 adds e.g. --model.init_args.views [top].
+METHODS: dict[str, tuple[str, str, bool, str]] = {
+    "dp": ("resnet", "diffusion", False, "Diffusion Policy: ResNet-18 (GroupNorm) per view + diffusion"),
+    "mae_diffusion": ("mae_context", "diffusion", False, "MAE-Diffusion: MV-MAE context C_t + diffusion"),
+    "mae_encoder": ("mae_encoder", "diffusion", False, "MAE-Encoder (Table 3): MV-MAE encoder tokens only"),
+    "act": ("resnet", "act", False, "ACT (Table 2): ResNet-18 backbone + CVAE transformer"),
+    "mae_act": ("mae_context", "act", False, "MAE-ACT (Table 2): MV-MAE context C_t + ACT decoder"),
+    "mae_select": ("mae_context", "diffusion", True, "MAE-Select (Algorithm 1): MV-MAE + diffusion + selector"),
+}
+
+# The paper's image pipeline at full scale: 224x224 network input. Frames are rendered at 240 and
+# randomly cropped to 224 in training (centre crop in evaluation), as Diffusion Policy crops.
+FRAME, CROP = 240, 224
+MVMAE_PAPER = dict(patch_size=16, stem="conv", embed_dim=512, depth=12, num_heads=8, decoder_embed_dim=512,
+                   decoder_depth=8, decoder_num_heads=8, mask_ratio=0.9, masked_views=1)
+
+
+def trainer(task: str, method: str, epochs: int) -> dict:
+    return {
+        "max_epochs": epochs,
+        "log_every_n_steps": 10,
+        "gradient_clip_val": 1.0,
+        "callbacks": [
+            {
+                # The paper evaluates the best of the last three checkpoints, 100 epochs apart.
+                "class_path": "lightning.pytorch.callbacks.ModelCheckpoint",
+                "init_args": {"filename": "{epoch:04d}", "every_n_epochs": 100, "save_top_k": 3,
+                              "monitor": "epoch", "mode": "max", "save_last": True},
+            },
+            {
+                # Closed-loop success during training: loss does not predict it.
+                "class_path": "maeselect.eval.callback.EvalCallback",
+                "init_args": {"every_n_epochs": 100, "episodes": 10},
+            },
+        ],
+    }
+
+
+def experiment(task: str, method: str) -> dict:
+    t = TASKS[task]
+    observation, decoder, select, _ = METHODS[method]
+    dec = DECODERS[decoder]
+    model = {
+        "decoder": dec["decoder"],
+        "observation": observation,
+        "state_dim": t["state_dim"],
+        "action_dim": t["action_dim"],
+        "normalization": dec["normalization"],
+        "lr": dec["lr"],
+        "weight_decay": dec["weight_decay"],
+        "warmup_steps": 500,
+    }
+    if observation.startswith("mae"):
+        # Written by: python cli.py fit --config configs/mae/<task>.yaml
+        model["mae_ckpt"] = f"runs/mae/{task}/last.ckpt"
+    if observation == "resnet":
+        model["resnet"] = {"out_dim": 512, "spatial": "softmax" if decoder == "diffusion" else "tokens"}
+    if select:
+        model["selector"] = {"class_path": "maeselect.models.selector.ViewSelector",
+                             "init_args": {"hidden": 256, "depth": 2, "heads": 4}}
+        model.update(lambda1=2.0, lambda2=1.0, stage_two_at=0.5)
+    else:
+        model["views"] = list(t["cameras"])
+        model["lambda2"] = 1.0 if observation.startswith("mae") else 0.0
+    return {
+        "seed_everything": 0,
+        "trainer": trainer(task, method, t["epochs"]),
+        "model": {"class_path": "maeselect.policy_module.PolicyModule", "init_args": model},
+        "data": {
+            "class_path": "maeselect.data.ChunkDataModule",
+            "init_args": {
+                "data_dir": f"data/{task}",
+                "task": task,
+                "episodes": 50,
+                "cameras": list(t["cameras"]),
+                "chunk_size": t["chunk"],
+                "image_size": FRAME,
+                "crop_size": CROP,
+                "batch_size": 32,
+                "num_workers": 4,
+                "pairs": select,
+            },
+        },
+    }
+
+
+CPU_OVERLAY = {
+    "trainer": {"max_epochs": 4, "limit_train_batches": 10, "limit_val_batches": 2, "log_every_n_steps": 5},
+    "model": {
+        "init_args": {
+            "mae_ckpt": None,
+            "mvmae": dict(patch_size=8, stem="conv", embed_dim=64, depth=2, num_heads=4, decoder_embed_dim=64,
+                          decoder_depth=1, decoder_num_heads=4, mask_ratio=0.75, masked_views=1),
+            "resnet": {"out_dim": 64, "spatial": "avg"},
+            "decoder": {"init_args": {"hidden_dim": 64, "heads": 4, "ffn_dim": 128, "layers": 2}},
+            "warmup_steps": 10,
+            "lr": 1.0e-3,
+        }
+    },
+    "data": {"init_args": {"image_size": 72, "crop_size": 64, "episodes": 6, "batch_size": 16, "num_workers": 0,
+                           "collect_workers": 2}},
+}
+
+
+def header(text: str) -> str:
+    return "".join(f"# {line}\n" if line else "#\n" for line in text.strip().splitlines())
+
+
+def render(config: dict, comment: str) -> str:
+    return header(comment) + yaml.safe_dump(config, sort_keys=False, default_flow_style=None, width=110)
+
+
+def files() -> dict[Path, str]:
+    out: dict[Path, str] = {}
+    for task in TASKS:
+        for method, (_, _, _, what) in METHODS.items():
+            cams = TASKS[task]["cameras"]
+            usage = f"python cli.py fit --config configs/{task}_{method}.yaml"
+            extra = "" if METHODS[method][2] else (
+                f"\nsingle view (Table 1 columns): add --model.init_args.views [{cams[0]}] or [{cams[1]}]")
+            out[CONFIGS / f"{task}_{method}.yaml"] = render(
+                experiment(task, method),
+                f"{what}, task {task}, cameras {cams}. Generated by scripts/make_configs.py: edit there.\n"
+                f"{usage}\nCPU size: add --config configs/cpu.yaml{extra}",
+            )
+    # The design card's example: MAE-Select with the diffusion decoder on insertion, paper scale.
+    out[CONFIGS / "act_insertion.yaml"] = render(
+        experiment("insertion", "mae_select"),
+        "MAE-Select with the diffusion decoder on ACT's Bimanual Insertion (paper scale: T = 100, 1000 epochs,\n"
+        "batch 32, 224x224, views top + front). Generated by scripts/make_configs.py: edit there.\n"
+        "python cli.py fit --config configs/act_insertion.yaml   (needs runs/mae/insertion/last.ckpt)\n"
+        "swap the decoder: add --config configs/decoders/act.yaml; CPU size: add --config configs/cpu.yaml",
+    )
+    for name, dec in DECODERS.items():
+        overlay = {"model": {"init_args": {k: dec[k] for k in ("decoder", "normalization", "lr", "weight_decay")}}}
+        out[CONFIGS / "decoders" / f"{name}.yaml"] = render(
+            overlay, f"Swap any experiment's action decoder to {name}: add --config configs/decoders/{name}.yaml")
+    out[CONFIGS / "cpu.yaml"] = render(
+        CPU_OVERLAY,
+        "CPU overlay: shrinks any policy experiment to minutes on 2 cores (72 px frames cropped to 64,\n"
+        "a fresh tiny MV-MAE unless --model.init_args.mae_ckpt names a CPU-size pretraining checkpoint,\n"
+        "tiny decoders, 6 episodes, 4 short epochs). Put it after the experiment (and decoder) config.\n"
+        "Generated by scripts/make_configs.py: edit there.",
+    )
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--check", action="store_true", help="exit 1 when a config on disk differs")
+    args = p.parse_args(argv)
+    stale = []
+    for path, text in files().items():
+        if path.exists() and path.read_text() == text:
+            continue
+        stale.append(path)
+        if not args.check:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp")
+            tmp.write_text(text)
+            tmp.replace(path)
+    if args.check and stale:
+        print("stale configs (run python scripts/make_configs.py):", *map(str, stale), sep="\n  ")
+        return 1
+    print(f"{len(stale)} config(s) {'stale' if args.check else 'written'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
