@@ -12,6 +12,8 @@ Writes ``bench/results/sim_speed.json`` and prints a Markdown table. Figures:
 - ``collection``: ``collect()`` episodes/min with 1 and 2 workers (wall time, including process start,
   expert planning and HDF5 writing) beside the raw rate of a bare physics-and-render loop of the same
   episodes in the same number of processes (plans precomputed, nothing recorded), and their ratio.
+  The machine is often shared, so wall-clock rates move with the load; ``cpu_ratio`` (raw CPU seconds
+  per episode over collection's, all processes and threads) is the load-independent efficiency.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import json
 import multiprocessing as mp
 import os
 import platform
+import resource
 import shutil
 import sys
 import tempfile
@@ -54,40 +57,49 @@ def _rate(task, plan: np.ndarray, cameras: tuple[str, ...], size: int, steps: in
     return steps / (time.perf_counter() - t0)
 
 
-def _bare_loop(task_id: str, seeds: list[int], cameras: tuple[str, ...], size: int) -> float:
-    """Seconds a bare physics-and-render loop takes over ``seeds`` (task built, plans made, before timing)."""
+def _cpu_seconds() -> float:
+    """CPU time of this process and its reaped children, all threads (llvmpipe renders in threads)."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _bare_loop(task_id: str, seeds: list[int], cameras: tuple[str, ...], size: int) -> tuple[float, float]:
+    """(wall, CPU) seconds of a bare physics-and-render loop over ``seeds`` (built and planned before)."""
     task = registry.make(task_id)
     plans = [task.expert_actions(s) for s in seeds]
     task.reset(seeds[0], cameras, size)  # make the GL context outside the timing
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for seed, plan in zip(seeds, plans, strict=True):
         task.reset(seed, cameras, size)
         for a in plan:
             task.step(a, cameras, size)
-    seconds = time.perf_counter() - t0
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     task.close()
-    return seconds
+    return seconds, cpu
 
 
-def _raw_eps_per_min(task_id: str, episodes: int, workers: int, cameras: tuple[str, ...], size: int) -> float:
-    """Episodes/min of the bare loop run in ``workers`` spawned processes at once."""
+def _raw(task_id: str, episodes: int, workers: int, cameras: tuple[str, ...], size: int
+         ) -> tuple[float, float]:
+    """Bare loop in ``workers`` spawned processes at once: (episodes/min, CPU seconds per episode)."""
     seeds = list(range(episodes))
     shards = [seeds[i::workers] for i in range(workers)]
     ctx = mp.get_context("spawn")
     with ctx.Pool(workers) as pool:
-        seconds = pool.starmap(_bare_loop, [(task_id, s, cameras, size) for s in shards])
-    return 60.0 * episodes / max(seconds)
+        timed = pool.starmap(_bare_loop, [(task_id, s, cameras, size) for s in shards])
+    return 60.0 * episodes / max(w for w, _ in timed), sum(c for _, c in timed) / episodes
 
 
-def _collect_eps_per_min(task_id: str, episodes: int, workers: int, size: int) -> tuple[float, float]:
+def _collect(task_id: str, episodes: int, workers: int, size: int) -> tuple[float, float, float]:
+    """collect() from scratch: (episodes/min, CPU seconds per episode, expert success rate)."""
     out = Path(tempfile.mkdtemp(prefix=f"sim_speed_{task_id}_"))
     try:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), _cpu_seconds()
         meta = collect(task_id, out, episodes, image_size=size, workers=workers, progress=False)
-        seconds = time.perf_counter() - t0
+        seconds, cpu = time.perf_counter() - t0, _cpu_seconds() - c0
     finally:
         shutil.rmtree(out, ignore_errors=True)
-    return 60.0 * meta["num_episodes"] / seconds, meta["expert_success_rate"]
+    n = meta["num_episodes"]
+    return 60.0 * n / seconds, cpu / n, meta["expert_success_rate"]
 
 
 def bench_task(task_id: str, quick: bool, bar: tqdm) -> dict:
@@ -107,25 +119,29 @@ def bench_task(task_id: str, quick: bool, bar: tqdm) -> dict:
     episodes = 2 if quick else COLLECT_EPISODES.get(task_id, 6)
     res["collection"] = {"image_size": COLLECT_SIZE, "episodes": episodes}
     for workers in (1, 2):
-        eps_min, rate = _collect_eps_per_min(task_id, episodes, workers, COLLECT_SIZE)
+        eps_min, cpu, rate = _collect(task_id, episodes, workers, COLLECT_SIZE)
         bar.update(1)
-        raw = _raw_eps_per_min(task_id, episodes, workers, cams, COLLECT_SIZE)
+        raw, raw_cpu = _raw(task_id, episodes, workers, cams, COLLECT_SIZE)
         bar.update(1)
         res["collection"][f"workers_{workers}"] = {
             "collect_eps_per_min": round(eps_min, 2), "raw_eps_per_min": round(raw, 2),
-            "ratio": round(eps_min / raw, 3), "expert_success_rate": rate}
+            "ratio": round(eps_min / raw, 3), "expert_success_rate": rate,
+            "collect_cpu_s_per_episode": round(cpu, 2), "raw_cpu_s_per_episode": round(raw_cpu, 2),
+            "cpu_ratio": round(raw_cpu / cpu, 3)}
     return res
 
 
 def table(results: dict) -> str:
     lines = ["| task | physics steps/s | 1 cam 96 | 2 cams 96 | 1 cam 224 | 2 cams 224 | collect eps/min w1 "
-             "(raw, ratio) | collect eps/min w2 (raw, ratio) |", "|---|---|---|---|---|---|---|---|"]
+             "(raw, ratio; CPU ratio) | collect eps/min w2 (raw, ratio; CPU ratio) |",
+             "|---|---|---|---|---|---|---|---|"]
     for task_id, r in results["tasks"].items():
         rs, c = r["render_steps_per_s"], r["collection"]
         cells = []
         for w in (1, 2):
             cw = c[f"workers_{w}"]
-            cells.append(f"{cw['collect_eps_per_min']:.1f} ({cw['raw_eps_per_min']:.1f}, {cw['ratio']:.2f})")
+            cells.append(f"{cw['collect_eps_per_min']:.1f} ({cw['raw_eps_per_min']:.1f}, {cw['ratio']:.2f}; "
+                         f"CPU {cw['cpu_ratio']:.2f})")
         render = " | ".join(f"{rs[k]:.0f}" for k in ("1cam_96", "2cam_96", "1cam_224", "2cam_224"))
         lines.append(f"| {task_id} | {r['physics_steps_per_s']:.0f} | {render} | {cells[0]} | {cells[1]} |")
     return "\n".join(lines)

@@ -76,7 +76,7 @@ class CheckpointPolicy:
         if hp.get("_class_path", "").rsplit(".", 1)[-1] != "PolicyModule" and "decoder" not in hp:
             raise CheckpointError(
                 f"{path} is not a policy checkpoint (hyper-parameters of {hp.get('_class_path', 'unknown')}); "
-                "an MV-MAE pretraining checkpoint goes into model.init_args.observation.init_args.mae_ckpt"
+                "an MV-MAE pretraining checkpoint goes into model.init_args.mae_ckpt"
             )
         state = ckpt.get("state_dict", {})
         if not bool(state.get("normalizer.fitted", torch.tensor(False))):
@@ -89,7 +89,7 @@ class CheckpointPolicy:
             overrides = {"mae_ckpt": None, "mvmae": _without_dims(mvmae_config)}
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="MV-MAE is freshly initialised")
-            module = PolicyModule.load_from_checkpoint(path, map_location="cpu", **overrides)
+            module = PolicyModule.load_from_checkpoint(path, map_location="cpu", weights_only=False, **overrides)
         policy = cls(module, device=device, seed=seed)
         policy.train_seeds = ckpt.get("maeselect", {}).get("train_seeds")
         policy.checkpoint = str(path)

@@ -211,10 +211,25 @@ class MAEPretrainModule(pl.LightningModule):
         last = self.trainer.max_epochs is not None and epoch == self.trainer.max_epochs - 1
         if epoch % every and not last:
             return
-        images, qpos = self._vis_batch
+        images, qpos = self._spread_samples() or self._vis_batch
         self._vis_batch = None
         if self.trainer.is_global_zero:
             self.log_reconstruction(images, qpos)
+
+    def _spread_samples(self) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """Samples spread evenly over the validation set (a batch holds consecutive, near-identical
+        frames of one episode), or None when the validation loader has no indexable dataset."""
+        loaders = self.trainer.val_dataloaders
+        loader = loaders[0] if isinstance(loaders, list | tuple) and loaders else loaders
+        dataset = getattr(loader, "dataset", None)
+        try:
+            n = len(dataset)
+            picks = np.linspace(0, n - 1, min(n, self.hparams.image_log_samples)).round().astype(int)
+            batch = torch.utils.data.default_collate([dataset[int(i)] for i in picks])
+        except Exception:  # not a map-style dataset of ChunkBatch samples: keep the first batch
+            return None
+        batch = {k: v.to(self.device) if torch.is_tensor(v) else v for k, v in batch.items()}
+        return self._inputs(batch)
 
     @torch.no_grad()
     def log_reconstruction(self, images: torch.Tensor, qpos: torch.Tensor) -> Path:

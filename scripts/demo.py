@@ -82,7 +82,7 @@ def main() -> int:
             "configs/cpu.yaml",
             *common,
             f"--trainer.logger.init_args.save_dir={OUT / 'runs_policy'}",
-            f"--model.init_args.observation.init_args.mae_ckpt={mae_ckpt}",
+            f"--model.init_args.mae_ckpt={mae_ckpt}",
         ],
     )
     policy_ckpt = last_checkpoint(OUT / "runs_policy")

@@ -303,9 +303,10 @@ def test_cpu_overlay_trains_through_lightning_cli(dataset, tmp_path):
     mae = built.model.mae
     # From the overlay:
     assert (mae.encoder_dim, len(mae.blocks), len(mae.decoder_blocks), mae.patch_size) == (64, 2, 1, 8)
-    assert built.datamodule.batch_size == 16 and built.model.hparams.lr == pytest.approx(1e-3)
+    assert built.datamodule.batch_size == 16 and built.model.hparams.lr == pytest.approx(2e-3)
+    assert mae.mask_ratio == 0.75
     # Kept from the task config, and linked:
-    assert (mae.num_views, mae.mask_ratio, mae.target, mae.loss_on) == (2, 0.9, "pixels", "all")
+    assert (mae.num_views, mae.masked_views, mae.target, mae.loss_on) == (2, 1, "pixels", "all")
     assert built.model.cameras == ["top", "left"]
     built.trainer.fit(built.model, datamodule=built.datamodule)
     assert torch.isfinite(built.trainer.callback_metrics["val/loss"])

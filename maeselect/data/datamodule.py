@@ -2,9 +2,9 @@
 
 Lifecycle:
 
-- :meth:`ChunkDataModule.prepare_data` (once, rank 0): when ``data_dir`` is missing or holds no
-  ``*.hdf5`` and ``task`` is set, runs the scripted expert through ``maeselect.sim.collect``; then
-  validates every episode (:func:`maeselect.data.episodes.scan_episodes`).
+- :meth:`ChunkDataModule.prepare_data` (once, rank 0): when ``data_dir`` is missing, holds no
+  ``*.hdf5`` or an interrupted collection, and ``task`` is set, runs the scripted expert through
+  ``maeselect.sim.collect``; then validates every episode (:func:`maeselect.data.episodes.scan_episodes`).
 - :meth:`ChunkDataModule.setup` (every rank): validates (once per process), splits the episodes by
   episode with ``split_seed``, computes or reads ``stats.json`` over the training episodes, fills
   ``.stats`` and ``.spec``, and loads the RAM cache when ``cache`` asks for it.
@@ -168,8 +168,17 @@ class ChunkDataModule(pl.LightningDataModule):
 
     # -- Lightning hooks ------------------------------------------------------------------------
     def prepare_data(self) -> None:
-        """Generate the episodes with the scripted expert when needed, then validate them."""
-        if not (self.data_dir.is_dir() and list_episodes(self.data_dir)):
+        """Generate the episodes with the scripted expert when needed, then validate them.
+
+        Collection runs when ``task`` is set and ``data_dir`` is missing, holds no ``*.hdf5``, or
+        holds a collection that was interrupted (``meta.json`` has ``complete: false``; ``collect``
+        resumes it). Without ``task`` a missing or empty directory is an error.
+        """
+        reason = self._collection_needed()
+        if reason == "interrupted" and self.task is None:
+            warnings.warn(f"{self.data_dir / 'meta.json'} says its collection was interrupted; training on "
+                          "the episodes present (set task to finish collecting)", stacklevel=2)
+        elif reason is not None:
             if self.task is None:
                 raise DatasetError(self._no_data_message())
             # Imported here: the sim side (MuJoCo, rendering) is only needed to generate data.
@@ -256,6 +265,15 @@ class ChunkDataModule(pl.LightningDataModule):
             persistent_workers=self.num_workers > 0,
             pin_memory=torch.cuda.is_available(),
         )
+
+    def _collection_needed(self) -> str | None:
+        if not self.data_dir.is_dir():
+            return "missing"
+        if not list_episodes(self.data_dir):
+            return "empty"
+        if read_meta(self.data_dir).get("complete") is False:
+            return "interrupted"
+        return None
 
     def _scan(self) -> list[EpisodeInfo]:
         if self.episode_infos is None:

@@ -20,6 +20,7 @@ import argparse
 import copy
 import re
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from maeselect.eval import report as report_lib
@@ -168,6 +169,48 @@ def _print(report: dict, where: Path) -> None:
         print("  " + line)
 
 
+def evaluate_checkpoints(ckpts: list[Path], out: Path, run_one: Callable[[Path, Path], dict]) -> dict:
+    """Evaluate each checkpoint into ``out/<stem>/`` with ``run_one(ckpt, folder)`` and write the best
+    (highest success rate; ties to the later checkpoint, ``ckpts`` being in epoch order) to
+    ``out/eval.json`` with a ``selection`` entry listing every candidate. Returns that report."""
+    results = []
+    for ckpt in ckpts:
+        print(f"\n=== {ckpt}")
+        sub = out / ckpt.stem
+        results.append((ckpt, sub, run_one(ckpt, sub)))
+        _print(results[-1][2], sub / REPORT_FILE)
+    best_i = max(range(len(results)), key=lambda i: (results[i][2]["success_rate"], i))
+    best_ckpt, best_dir, best = results[best_i]
+    best = copy.deepcopy(best)
+    best["selection"] = {
+        "rule": f"best success rate of the last {len(results)} checkpoint(s); ties to the later",
+        "best": best_ckpt.stem,
+        "candidates": [
+            {
+                "checkpoint": str(c),
+                "dir": str(d),
+                "successes": r["successes"],
+                "n_episodes": r["n_episodes"],
+                "success_rate": r["success_rate"],
+                "ci95": r["ci95"],
+            }
+            for c, d, r in results
+        ],
+    }
+    # The pictures stay in the checkpoint's folder; point at them from out/.
+    if best.get("plot"):
+        best["plot"] = f"{best_dir.name}/{best['plot']}"
+    for ep in best["episodes"]:
+        if ep.get("video"):
+            ep["video"] = f"{best_dir.name}/{ep['video']}"
+    report_lib.write_json(out / REPORT_FILE, best)
+    print(f"\nbest of {len(results)}: {best_ckpt.stem}")
+    for c in best["selection"]["candidates"]:
+        print(f"  {Path(c['checkpoint']).stem:>20}: {report_lib.format_rate(c)}")
+    _print(best, out / REPORT_FILE)
+    return best
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.episodes < 1:
@@ -179,44 +222,9 @@ def main(argv: list[str] | None = None) -> int:
             ckpt = Path(args.ckpt_path) if args.ckpt_path else None
             result = _evaluate_one(args, ckpt, out)
             _print(result, out / REPORT_FILE)
-            return 0
-        ckpts = last_checkpoints(args.ckpt_dir, args.last)
-        results = []
-        for ckpt in ckpts:
-            print(f"\n=== {ckpt}")
-            sub = out / ckpt.stem
-            results.append((ckpt, sub, _evaluate_one(args, ckpt, sub)))
-            _print(results[-1][2], sub / REPORT_FILE)
-        # Highest success rate; ties go to the later checkpoint (list order is by epoch).
-        best_i = max(range(len(results)), key=lambda i: (results[i][2]["success_rate"], i))
-        best_ckpt, best_dir, best = results[best_i]
-        best = copy.deepcopy(best)
-        best["selection"] = {
-            "rule": f"best success rate of the last {len(results)} checkpoint(s); ties to the later",
-            "best": best_ckpt.stem,
-            "candidates": [
-                {
-                    "checkpoint": str(c),
-                    "dir": str(d),
-                    "successes": r["successes"],
-                    "n_episodes": r["n_episodes"],
-                    "success_rate": r["success_rate"],
-                    "ci95": r["ci95"],
-                }
-                for c, d, r in results
-            ],
-        }
-        for key in ("plot",):
-            if best.get(key):
-                best[key] = f"{best_dir.name}/{best[key]}"  # the pictures stay in the checkpoint's folder
-        for ep in best["episodes"]:
-            if ep.get("video"):
-                ep["video"] = f"{best_dir.name}/{ep['video']}"
-        report_lib.write_json(out / REPORT_FILE, best)
-        print(f"\nbest of {len(results)}: {best_ckpt.stem}")
-        for c in best["selection"]["candidates"]:
-            print(f"  {Path(c['checkpoint']).stem:>20}: {report_lib.format_rate(c)}")
-        _print(best, out / REPORT_FILE)
+        else:
+            ckpts = last_checkpoints(args.ckpt_dir, args.last)
+            evaluate_checkpoints(ckpts, out, lambda ckpt, sub: _evaluate_one(args, ckpt, sub))
         return 0
     except (EvalError, ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)

@@ -8,6 +8,12 @@ smooth; k = 0.01 is ACT's value and k = 0 gives the plain mean.
 
 Cost: T times more policy queries (and, in evaluation, one render of the asked camera(s) per
 step instead of per chunk).
+
+MAE-Select under ensembling: every query is a chunk boundary, so the view the selector picks for
+"the next chunk" is the view rendered at the *next step*, and the camera may change every step.
+We keep that (the policy's own choice, unmodified) rather than holding a view for T steps: the
+selector was trained to pick the view for the observation that starts the following chunk, which
+is exactly the next query here. ``views`` in the report then holds one entry per step.
 """
 
 from __future__ import annotations

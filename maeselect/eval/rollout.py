@@ -288,6 +288,7 @@ def run_episode(
 
     t_start = time.perf_counter()
     own = policy.reset(seed)  # always: it re-seeds the policy even when its first choice is overridden
+    t_policy += time.perf_counter() - t_start  # (the expert plans its episode here)
     wanted = _next_views(task, views or own, policy)
     t0 = time.perf_counter()
     obs = task.reset(seed, cameras=wanted, size=size)

@@ -63,20 +63,15 @@ def _build_mvmae(
             )
         return mae, list(mae_cameras)
     options = dict(mvmae or {})
-    valid = set(inspect.signature(MVMAE.__init__).parameters) - {
-        "self",
-        "num_views",
-        "image_size",
-        "state_dim",
-    }
+    valid = set(inspect.signature(MVMAE.__init__).parameters) - {"self", "image_size", "state_dim"}
     bad = sorted(set(options) - valid)
     if bad:
         raise ValueError(
-            f"unknown MV-MAE option(s) {bad} under model.init_args.observation.init_args.mvmae; "
+            f"unknown MV-MAE option(s) {bad} under model.init_args.mvmae; "
             f"valid: {sorted(valid)}"
         )
     warnings.warn(
-        "MV-MAE is freshly initialised (observation.mae_ckpt is null): fine for smoke tests, but the "
+        "MV-MAE is freshly initialised (model.init_args.mae_ckpt is null): fine for smoke tests, but the "
         "paper's method starts from a pretrained checkpoint (python cli.py fit --config configs/mae/<task>.yaml)",
         stacklevel=3,
     )

@@ -33,8 +33,8 @@ UPPER_ARM = 0.22
 FOREARM = 0.22
 WRIST_TO_EE = 0.09
 """Distance (m) from the wrist pitch axis to the ``ee`` site along the gripper axis."""
-HOME_QPOS = np.array([0.0, 0.0, 0.8, 0.0, -0.8, 0.0, 1.0])
-"""Reset pose (7,): gripper horizontal, open, about 0.24 m in front of the base and 0.18 m up."""
+HOME_QPOS = np.array([0.0, -0.4, 1.3, 0.0, -0.9, 0.0, 1.0])
+"""Reset pose (7,): gripper level and open, tucked in at about (0.14, 0, 0.15) m, clear of the top view."""
 
 JOINT_RANGES: tuple[tuple[float, float], ...] = (
     (-3.1, 3.1), (-1.9, 1.9), (-2.3, 2.3), (-3.1, 3.1), (-2.2, 2.2), (-3.1, 3.1)

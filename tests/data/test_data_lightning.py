@@ -92,3 +92,18 @@ def test_prepare_data_generates_missing_data_with_the_expert(tmp_path):
                             num_workers=0)
     again.prepare_data()
     assert before == {p: p.stat().st_mtime_ns for p in data.glob("*.hdf5")}
+
+
+def test_prepare_data_resumes_an_interrupted_collection(tmp_path):
+    data = tmp_path / "resumed"
+    args = dict(chunk_size=10, image_size=16, num_workers=0, task="box_in_bin", collect_workers=1)
+    ChunkDataModule(str(data), ["top", "left"], episodes=1, **args).prepare_data()
+    meta = json.loads((data / "meta.json").read_text())
+    meta["complete"] = False  # what a killed `collect` leaves behind
+    (data / "meta.json").write_text(json.dumps(meta))
+    with pytest.warns(UserWarning, match="interrupted"):
+        no_task = {k: v for k, v in args.items() if k != "task"}
+        ChunkDataModule(str(data), ["top", "left"], **no_task).prepare_data()
+    dm = ChunkDataModule(str(data), ["top", "left"], episodes=2, **args)
+    dm.prepare_data()
+    assert len(dm.episode_paths) == 2 and json.loads((data / "meta.json").read_text())["complete"] is True

@@ -102,3 +102,31 @@ def test_last_checkpoints_refuses_ambiguous_folders(tmp_path):
     with pytest.raises(ValueError, match="several runs"):
         last_checkpoints(tmp_path, 3)
     assert [p.stem for p in last_checkpoints(tmp_path / "a", 3)] == ["epoch=0001"]
+
+
+def test_best_of_the_last_checkpoints_is_reported(tiny, tmp_path, capsys):
+    from eval_policies import BadActionPolicy
+
+    from maeselect.eval import evaluate
+    from maeselect.eval.cli import evaluate_checkpoints
+
+    # Three "checkpoints" of different quality: the expert spoilt (NaN actions) on some seeds.
+    spoilt = {"epoch=0099": {0, 1}, "epoch=0199": {0}, "epoch=0299": {1}}
+    ckpts = [tmp_path / f"{stem}.ckpt" for stem in spoilt]
+
+    def run_one(ckpt, sub):
+        policy = BadActionPolicy(tiny, bad_seeds=spoilt[ckpt.stem], chunk_size=20)
+        return evaluate(policy, tiny, range(4), sub, progress=False, checkpoint=str(ckpt))
+
+    out = tmp_path / "out"
+    best = evaluate_checkpoints(ckpts, out, run_one)
+    on_disk = json.loads((out / "eval.json").read_text())
+    assert on_disk == best
+    # 1/4, 2/4, 2/4 (seed 3 always fails): the tie goes to the later checkpoint.
+    assert [c["successes"] for c in best["selection"]["candidates"]] == [1, 2, 2]
+    assert best["selection"]["best"] == "epoch=0299" and best["checkpoint"].endswith("epoch=0299.ckpt")
+    assert (out / best["plot"]).is_file() and best["plot"] == "epoch=0299/views.png"
+    assert all(
+        (out / stem / "eval.json").is_file() and (out / stem / "views.png").is_file() for stem in spoilt
+    )
+    assert "best of 3: epoch=0299" in capsys.readouterr().out

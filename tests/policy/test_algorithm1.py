@@ -1,0 +1,99 @@
+"""Algorithm 1's gradient facts: psi learns only from L_action(t+T), through the straight-through
+estimator; theta and phi learn from every term of L_total."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from policy_parts import make_batch, make_module
+
+
+def _grads(module, loss: torch.Tensor) -> dict[str, torch.Tensor | None]:
+    module.zero_grad(set_to_none=True)
+    loss.backward(retain_graph=True)
+    return {n: (p.grad.clone() if p.grad is not None else None) for n, p in module.named_parameters()}
+
+
+def _selector_grad_norm(grads: dict) -> float:
+    return sum(float(g.abs().sum()) for n, g in grads.items() if n.startswith("selector.") and g is not None)
+
+
+@pytest.mark.parametrize("decoder", ["diffusion", "act"])
+def test_selector_learns_only_from_next_chunk_loss(decoder):
+    torch.manual_seed(0)
+    module = make_module(decoder)
+    module.set_stage(2)
+    out = module.losses(make_batch())
+    g_next = _grads(module, out["next_action"])
+    g_now = _grads(module, out["action"])
+    g_mae = _grads(module, out["mae"])
+    assert _selector_grad_norm(g_next) > 0, "L_action(t+T) must reach the selector through the STE"
+    assert _selector_grad_norm(g_now) == 0, "L_action(t) must not reach the selector"
+    assert _selector_grad_norm(g_mae) == 0, "L_MAE must not reach the selector"
+    # theta (decoder) and phi (MV-MAE) learn from both action terms; phi also from L_MAE.
+    for grads in (g_now, g_next):
+        assert any(g is not None and g.abs().sum() > 0 for n, g in grads.items() if n.startswith("decoder."))
+        assert any(g is not None and g.abs().sum() > 0 for n, g in grads.items() if n.startswith("observation."))
+    assert any(g is not None and g.abs().sum() > 0 for n, g in g_mae.items() if n.startswith("observation."))
+
+
+def test_total_is_eq5():
+    torch.manual_seed(0)
+    module = make_module(lambda1=2.0, lambda2=1.0)
+    module.set_stage(2)
+    out = module.losses(make_batch())
+    expected = out["action"] + 2.0 * out["next_action"] + 1.0 * out["mae"]
+    assert torch.allclose(out["total"], expected)
+
+
+def test_stage_one_freezes_selector_and_draws_random_views():
+    torch.manual_seed(0)
+    module = make_module()
+    assert int(module.stage) == 1
+    assert not any(p.requires_grad for p in module.selector.parameters())
+    choices = torch.cat([module.losses(make_batch(b=16, seed=i))["choice"] for i in range(4)])
+    # Uniform draws over two views: both appear (P(all 64 the same) = 2^-63).
+    assert set(choices.tolist()) == {0, 1}
+    module.set_stage(2)
+    assert all(p.requires_grad for p in module.selector.parameters())
+
+
+def test_selected_view_is_the_argmax_view():
+    """The second chunk is processed from exactly the image the selector chose (y . O_{t+T})."""
+    torch.manual_seed(0)
+    module = make_module()
+    module.set_stage(2)
+    batch = make_batch()
+    seen = {}
+
+    def spy(mod, args):
+        seen.setdefault("calls", []).append(args[0].detach().clone())
+
+    handle = module.observation.register_forward_pre_hook(spy)
+    out = module.losses(batch)
+    handle.remove()
+    # calls: C_t, C_{t+T}, then the MV-MAE loss runs through mae(), not observation.forward.
+    next_view = seen["calls"][1][:, 0]
+    choice = out["choice"]
+    expected = batch["next_images"][torch.arange(4), choice].float() / 255
+    assert torch.equal(next_view, expected)
+
+
+def test_fixed_view_baseline_sees_only_its_views():
+    module = make_module(select=False, views=["left"], observation="resnet", lambda2=0.0)
+    batch = make_batch(pairs=False)
+    seen = []
+    module.observation.register_forward_pre_hook(lambda m, a: seen.append((a[0].clone(), a[1].clone())))
+    out = module.losses(batch)
+    assert "next_action" not in out and "mae" not in out
+    views, ids = seen[0]
+    assert views.shape[1] == 1 and (ids == 1).all()
+    assert torch.equal(views[:, 0], batch["images"][:, 1].float() / 255)
+
+
+def test_bad_view_configuration_is_refused():
+    with pytest.raises(ValueError, match="views"):
+        make_module(select=False, views=["wrist"])
+    with pytest.raises(ValueError, match="null with a selector"):
+        make_module(select=True, views=["top"])

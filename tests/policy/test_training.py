@@ -1,0 +1,127 @@
+"""Real Lightning runs of the policy module on real collected demonstrations: the two stages, their
+resume, and the policy object from a checkpoint."""
+
+from __future__ import annotations
+
+import lightning as L
+import numpy as np
+import pytest
+import torch
+from lightning.pytorch.callbacks import ModelCheckpoint
+
+from maeselect.contract import Observation
+from maeselect.data import ChunkDataModule
+from maeselect.policy import CheckpointError, CheckpointPolicy
+from policy_parts import TINY_MAE, make_module  # noqa: F401
+
+SIZE = 32
+
+
+@pytest.fixture(scope="session")
+def bin_data(tmp_path_factory):
+    from maeselect.sim.collect import collect
+
+    out = tmp_path_factory.mktemp("box_in_bin")
+    collect("box_in_bin", out, episodes=3, cameras=["top", "left"], image_size=SIZE, seed=0, workers=1,
+            progress=False)
+    return out
+
+
+def datamodule(data_dir, pairs=True, chunk=20):
+    return ChunkDataModule(str(data_dir), cameras=["top", "left"], chunk_size=chunk, image_size=SIZE,
+                           batch_size=8, num_workers=0, val_fraction=0.34, pairs=pairs, task="box_in_bin")
+
+
+def sim_module(**kw):
+    import functools
+
+    from maeselect.models.decoders.diffusion import DiffusionDecoder
+    from maeselect.models.selector import ViewSelector
+    from maeselect.policy_module import PolicyModule
+
+    return PolicyModule(
+        decoder=functools.partial(DiffusionDecoder, hidden_dim=32, layers=1, heads=2, dropout=0.0,
+                                  num_inference_steps=3),
+        observation="mae_context", mvmae=TINY_MAE,
+        selector=functools.partial(ViewSelector, hidden=32, depth=1, heads=2),
+        cameras=["top", "left"], chunk_size=20, image_size=SIZE, frame_size=SIZE, task="box_in_bin",
+        state_dim=7, action_dim=7, warmup_steps=2, **kw,
+    )
+
+
+class StageRecorder(L.Callback):
+    def __init__(self):
+        self.stages, self.frozen = [], []
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
+        if batch_idx:
+            return
+        self.stages.append(int(pl_module.stage))
+        self.frozen.append(not any(p.requires_grad for p in pl_module.selector.parameters()))
+
+
+def trainer(tmp_path, epochs, callbacks=(), **kw):
+    return L.Trainer(max_epochs=epochs, limit_train_batches=2, limit_val_batches=1, logger=False,
+                     enable_progress_bar=False, enable_model_summary=False, default_root_dir=tmp_path,
+                     callbacks=list(callbacks), num_sanity_val_steps=0, **kw)
+
+
+def test_stage_two_starts_at_half_the_epochs_and_survives_resume(bin_data, tmp_path):
+    L.seed_everything(0)
+    rec = StageRecorder()
+    ckpt = ModelCheckpoint(dirpath=tmp_path / "ck", save_top_k=-1, every_n_epochs=1, filename="{epoch}")
+    trainer(tmp_path, 4, [rec, ckpt]).fit(sim_module(), datamodule(bin_data))
+    assert rec.stages == [1, 1, 2, 2]
+    assert rec.frozen == [True, True, False, False]
+    # Resumed from the end of epoch 2 (already stage two): it stays in stage two.
+    rec2 = StageRecorder()
+    trainer(tmp_path, 4, [rec2]).fit(sim_module(), datamodule(bin_data), ckpt_path=tmp_path / "ck" / "epoch=2.ckpt",
+                                     weights_only=False)
+    assert rec2.stages == [2] and rec2.frozen == [False]
+    # Resumed from the end of epoch 0: epoch 1 is stage one, then it switches on time.
+    rec3 = StageRecorder()
+    trainer(tmp_path, 4, [rec3]).fit(sim_module(), datamodule(bin_data), ckpt_path=tmp_path / "ck" / "epoch=0.ckpt",
+                                     weights_only=False)
+    assert rec3.stages == [1, 2, 2]
+
+
+def test_checkpoint_policy_roundtrip(bin_data, tmp_path):
+    L.seed_everything(0)
+    dm = datamodule(bin_data)
+    t = trainer(tmp_path, 1)
+    module = sim_module()
+    t.fit(module, dm)
+    path = tmp_path / "policy.ckpt"
+    t.save_checkpoint(path)
+    # Normalisation statistics travel inside the checkpoint.
+    state = torch.load(path, weights_only=False)["state_dict"]
+    assert torch.allclose(state["normalizer.qpos_offset"], module.normalizer.qpos_offset)
+
+    rng = np.random.default_rng(0)
+    frame = rng.integers(0, 256, (SIZE, SIZE, 3), dtype=np.uint8)
+    qpos = rng.normal(size=7)
+    outs = []
+    for _ in range(2):
+        policy = CheckpointPolicy.from_checkpoint(path, seed=3)
+        first = policy.reset(seed=11)
+        assert len(first) == 1 and first[0] in ("top", "left")
+        out = policy.act(Observation({first[0]: frame}, qpos))
+        assert out.actions.shape == (20, 7) and np.isfinite(out.actions).all()
+        assert len(out.next_views) == 1 and out.next_views[0] in ("top", "left")
+        outs.append((first, out.actions, out.next_views))
+    assert outs[0][0] == outs[1][0] and outs[0][2] == outs[1][2]
+    np.testing.assert_array_equal(outs[0][1], outs[1][1])
+    assert policy.train_seeds is not None and set(policy.train_seeds) >= {0}
+
+
+def test_policy_refuses_foreign_checkpoints(tmp_path):
+    torch.save({"state_dict": {}, "hyper_parameters": {"_class_path": "maeselect.pretrain.MAEPretrainModule"}},
+               tmp_path / "mae.ckpt")
+    with pytest.raises(CheckpointError, match="not a policy checkpoint"):
+        CheckpointPolicy.from_checkpoint(tmp_path / "mae.ckpt")
+    torch.save({"state_dict": {"normalizer.fitted": torch.tensor(False)}, "hyper_parameters": {"decoder": 1}},
+               tmp_path / "nostats.ckpt")
+    with pytest.raises(CheckpointError, match="normalisation"):
+        CheckpointPolicy.from_checkpoint(tmp_path / "nostats.ckpt")
+    with pytest.raises(CheckpointError, match="does not exist"):
+        CheckpointPolicy.from_checkpoint(tmp_path / "missing.ckpt")
