@@ -221,6 +221,10 @@ def test_setup_checks_the_data_against_the_model(dataset):
         trainer.fit(MAEPretrainModule(tiny_mae(16)), datamodule=datamodule(dataset))
     with pytest.raises(ValueError, match="num_views"):
         MAEPretrainModule(tiny_mae(32), cameras=["top", "left", "front"])
+    loader = torch.utils.data.DataLoader([{"images": torch.zeros(2, 3, 32, 32, dtype=torch.uint8)}])
+    trainer = pl.Trainer(fast_dev_run=True, accelerator="cpu", logger=False, enable_progress_bar=False)
+    with pytest.raises(RuntimeError, match="needs trainer.datamodule.stats"):
+        trainer.fit(MAEPretrainModule(tiny_mae(32)), train_dataloaders=loader)
 
 
 def test_warmup_then_cosine():

@@ -188,16 +188,17 @@ class Arm:
         pos: np.ndarray,
         quat: np.ndarray,
         q0: np.ndarray,
-        iters: int = 50,
+        iters: int = 100,
         tol: float = 1e-5,
         damping: float = 1e-3,
         rot_weight: float = 0.3,
+        max_step: float = 0.2,
     ) -> tuple[np.ndarray, float]:
         """Damped-least-squares IK of the ``ee`` site to ``pos`` (3,) and ``quat`` (4,) from ``q0`` (6,).
 
-        ``rot_weight`` (m/rad) scales orientation error against position error. Returns the joint
-        angles (6,) and the final position error (m). Runs on a private ``MjData``, so no task
-        state is touched.
+        ``rot_weight`` (m/rad) scales orientation error against position error; ``max_step`` (rad)
+        caps each iteration's largest joint change. Returns the joint angles (6,) and the final
+        position error (m). Runs on a private ``MjData``, so no task state is touched.
         """
         model, d = self.model, self._scratch
         q = np.array(q0[:6], dtype=float)
@@ -219,6 +220,8 @@ class Arm:
             mujoco.mj_jacSite(model, d, jacp, jacr, self.ee_site)
             jac = np.vstack([jacp[:, self.dadr], rot_weight * jacr[:, self.dadr]])
             dq = jac.T @ np.linalg.solve(jac @ jac.T + damping**2 * np.eye(6), err)
+            # Small steps keep a far jump on the linearisation's good side (no flips, no limits hit).
+            dq *= min(1.0, max_step / max(float(np.abs(dq).max()), 1e-12))
             q = np.clip(q + dq, self.range[:, 0], self.range[:, 1])
         return q, float(np.linalg.norm(err_pos))
 

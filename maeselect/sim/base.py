@@ -216,6 +216,7 @@ class Task(abc.ABC):
             mujoco.mjtWarning.mjWARN_BADQACC,
             mujoco.mjtWarning.mjWARN_BADQPOS,
             mujoco.mjtWarning.mjWARN_BADQVEL,
+            mujoco.mjtWarning.mjWARN_BADCTRL,
         ):
             if self.data.warning[w].number > 0:
                 return f"MuJoCo warning {mujoco.mjtWarning(w).name}"

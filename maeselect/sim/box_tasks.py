@@ -176,6 +176,9 @@ class BoxTask(Task):
   <visual>
     <global offwidth="640" offheight="640"/>
     <quality shadowsize="0" offsamples="0"/>
+    <!-- Relative to the model extent (about 3.8 m): the near plane at 8 mm keeps the palm, 2-4 cm
+         from the wrist camera, from being clipped away. -->
+    <map znear="0.002" zfar="5"/>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5" specular="0 0 0"/>
   </visual>
   <default>{parts["default"]}
@@ -347,7 +350,10 @@ class BoxTask(Task):
             mujoco.mju_mulQuat(world, arm_lib.radial_quat(xyz[:2]), quat)
             poses.append((xyz, world.copy()))
             grip.append(g)
-        actions, _ = self.arm.plan(poses, grip, arm_lib.HOME_QPOS)
+        actions, ik_err = self.arm.plan(poses, grip, arm_lib.HOME_QPOS)
+        if ik_err > 1e-3:  # a waypoint out of reach: fail loudly rather than record a sloppy demo
+            msg = f"{self.task_id} seed {seed}: expert path out of reach (IK error {ik_err:.4f} m)"
+            raise RuntimeError(msg)
         return actions
 
 
