@@ -27,15 +27,21 @@ class Normalizer(nn.Module):
     Args:
         stats: the ``stats.json`` dictionary, or ``None`` to create placeholders of the given dims
             (filled later by :meth:`load_stats` or by ``load_state_dict`` from a checkpoint).
-        mode: ``"minmax"`` or ``"meanstd"``.
+        mode: ``"minmax"`` or ``"meanstd"`` for every key, or a dict per key
+            (e.g. ``{"qpos": "minmax", "action": "meanstd"}``).
         dims: per-key dimensions, needed only when ``stats`` is ``None``.
     """
 
-    def __init__(self, stats: dict | None = None, mode: str = "minmax", dims: dict[str, int] | None = None):
+    def __init__(
+        self, stats: dict | None = None, mode: str | dict[str, str] = "minmax", dims: dict[str, int] | None = None
+    ):
         super().__init__()
-        if mode not in MODES:
-            raise ValueError(f"normalisation mode {mode!r} is not one of {MODES}")
-        self.mode = mode
+        modes = dict(mode) if isinstance(mode, dict) else {key: mode for key in KEYS}
+        for key in KEYS:
+            if modes.get(key) not in MODES:
+                raise ValueError(f"normalisation mode {modes.get(key)!r} of {key!r} is not one of {MODES}")
+        self.modes = modes
+        self.mode = modes["action"]
         if stats is None and dims is None:
             raise ValueError("Normalizer needs either stats or dims")
         for key in KEYS:
@@ -56,7 +62,7 @@ class Normalizer(nn.Module):
             s = {
                 k: torch.as_tensor(stats[key][k], dtype=torch.float32) for k in ("mean", "std", "min", "max")
             }
-            if self.mode == "minmax":
+            if self.modes[key] == "minmax":
                 offset = (s["max"] + s["min"]) / 2
                 scale = (s["max"] - s["min"]) / 2
             else:

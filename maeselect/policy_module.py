@@ -88,7 +88,8 @@ class PolicyModule(L.LightningModule):
             ``[top, left]``); must be null with a selector (it chooses among all ``cameras``).
         cameras, chunk_size, image_size, frame_size, task: linked from the data module.
         state_dim, action_dim: the robot's qpos and action dimensions (checked against the data).
-        normalization: ``minmax`` (diffusion) or ``meanstd`` (ACT).
+        normalization: of the actions: ``minmax`` (diffusion, to [-1, 1]) or ``meanstd`` (ACT); qpos is
+            always min-max scaled, as in MV-MAE pretraining.
         lambda1, lambda2: weights of L_action(t+T) and L_MAE in L_total.
         stage_two_at: fraction of max_epochs after which the selector trains.
         temperature, gumbel, epsilon: selector exploration options (off by default, as the paper).
@@ -161,7 +162,11 @@ class PolicyModule(L.LightningModule):
             if selector
             else None
         )
-        self.normalizer = Normalizer(mode=normalization, dims={"qpos": state_dim, "action": action_dim})
+        # qpos is always min-max scaled, as in MV-MAE pretraining (its state embedding saw that scale);
+        # ``normalization`` chooses the actions' scaling, which is what the decoders care about.
+        self.normalizer = Normalizer(
+            mode={"qpos": "minmax", "action": normalization}, dims={"qpos": state_dim, "action": action_dim}
+        )
         self.register_buffer("stage", torch.tensor(1))
         if self.selector is not None:
             self.selector.requires_grad_(False)  # stage one: the selector is frozen

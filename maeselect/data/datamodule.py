@@ -207,6 +207,15 @@ class ChunkDataModule(pl.LightningDataModule):
                 f"{self.data_dir / 'meta.json'} says the episodes are of task {meta['task']!r}, but the data "
                 f"module is configured with task {self.task!r}; point data_dir elsewhere or fix task"
             )
+        stored = meta.get("image_size")
+        if stored is not None and int(stored) < self.image_size:
+            # Upscaled frames would look sharp-edged and blurry at once: a run configured for 240 px must not
+            # silently train on a 72 px collection that happens to share its data_dir.
+            raise DatasetError(
+                f"{self.data_dir / 'meta.json'} says the frames were rendered at {stored} px, smaller than "
+                f"data.image_size = {self.image_size}; collect at that size into another data_dir "
+                f"(python cli.py collect ... --image-size {self.image_size}) or lower image_size"
+            )
         self.train_ids, self.val_ids = split_episodes(len(infos), self.val_fraction, self.split_seed)
         if self.val_fraction > 0 and not self.val_ids:
             warnings.warn(f"only {len(infos)} episode in {self.data_dir}: no validation split", stacklevel=2)

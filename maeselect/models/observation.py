@@ -47,9 +47,11 @@ def _build_mvmae(
     Returns the module and the camera order it was trained with (to map our views onto its ids).
     """
     if mae_ckpt is not None:
-        from maeselect.pretrain import load_mvmae  # the pretraining stage's checkpoint format
+        from maeselect.pretrain import CHECKPOINT_KEY, load_mvmae  # the pretraining checkpoint format
 
-        mae, mae_cameras = load_mvmae(mae_ckpt, with_cameras=True)
+        mae = load_mvmae(mae_ckpt)
+        meta = torch.load(mae_ckpt, map_location="cpu", weights_only=False).get(CHECKPOINT_KEY, {})
+        mae_cameras = meta.get("cameras") or list(cameras)
         missing = [c for c in cameras if c not in mae_cameras]
         if missing:
             raise ValueError(

@@ -92,9 +92,9 @@ def record_episode(
     """
     # The plan first: an expert that simulates on the task's own model cannot disturb the reset.
     plan = np.asarray(task.expert_actions(seed), dtype=np.float64)
-    if plan.ndim != 2 or plan.shape[1] != task.action_dim or len(plan) < 1:
+    if plan.shape != (task.episode_len, task.action_dim):
         raise CollectError(f"task {task.task_id!r}: expert_actions({seed}) has shape {plan.shape}; "
-                           f"expected (episode_len, {task.action_dim})")
+                           f"expected ({task.episode_len}, {task.action_dim})")
     obs = task.reset(seed, cameras, size)
     length = len(plan)
     qpos = np.empty((length, task.state_dim), np.float32)
@@ -301,7 +301,7 @@ def _load_meta(out_dir: Path, wanted: dict) -> dict | None:
     diff = [k for k in SETTINGS if k in old and not _same(k, old[k], wanted[k])]
     if diff:
         raise CollectError(
-            f"{out_dir} was collected with other settings ({', '.join(diff)} differ):\n"
+            f"{out_dir} was collected with other settings (differing: {', '.join(diff)}):\n"
             f"  in {source}: {_describe(old)}\n"
             f"  requested: {_describe(wanted)}\n"
             f"  use the same settings to resume or extend it, or another --out")
@@ -465,6 +465,10 @@ def _run(config: _Config, cls: type[Task], episodes: int, workers: int, wanted: 
     if ok >= episodes:
         report.log(f"{out_dir} already holds {ok} successful episodes ({episodes} requested); nothing to do")
         return save(True)
+    in_process = workers == 1
+    if not in_process and getattr(mp.current_process(), "_inheriting", False):
+        raise CollectError("collect(workers > 1) was called while a spawned worker imported the main module; "
+                           "call it under `if __name__ == '__main__':` (multiprocessing's spawn rule)")
     save(False)
     if report.enabled:
         from tqdm import tqdm
@@ -473,10 +477,6 @@ def _run(config: _Config, cls: type[Task], episodes: int, workers: int, wanted: 
                           file=sys.stderr, dynamic_ncols=True, smoothing=0.1)
     pending: dict[cf.Future, int] = {}
     buffered: dict[int, EpisodeResult] = {}
-    in_process = workers == 1
-    if not in_process and getattr(mp.current_process(), "_inheriting", False):
-        raise CollectError("collect(workers > 1) was called while a spawned worker imported the main module; "
-                           "call it under `if __name__ == '__main__':` (multiprocessing's spawn rule)")
     pool = _InProcess(config) if in_process else cf.ProcessPoolExecutor(
         max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_init_worker, initargs=(config,))
     next_seed, t0, seconds, clean_exit = ptr, time.perf_counter(), [], False

@@ -142,3 +142,16 @@ def test_bad_options_are_named(tmp_path, kwargs, pattern):
 def test_dataloader_before_setup_is_a_clear_error(tmp_path):
     with pytest.raises(RuntimeError, match="call setup"):
         ChunkDataModule(str(tmp_path), ["top"]).train_dataloader()
+
+
+def test_frames_smaller_than_configured_are_refused(tmp_path, episodes):
+    """A 240 px run must not silently upscale a 16 px collection sharing its data_dir."""
+    import json
+
+    episodes.write_dataset(tmp_path, [12, 12], size=16)
+    (tmp_path / "meta.json").write_text(json.dumps({"task": None, "image_size": 16}))
+    dm = ChunkDataModule(str(tmp_path), cameras=["top", "left"], chunk_size=4, image_size=32, num_workers=0)
+    with pytest.raises(DatasetError, match="rendered at 16 px, smaller than data.image_size = 32"):
+        dm.setup("fit")
+    ok = ChunkDataModule(str(tmp_path), cameras=["top", "left"], chunk_size=4, image_size=8, num_workers=0)
+    ok.setup("fit")  # downscaling is fine

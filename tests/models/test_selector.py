@@ -178,7 +178,7 @@ def test_next_chunk_action_loss_reaches_the_selector_through_the_chosen_view():
 
     torch.manual_seed(0)
     encoder = ResNetEncoder(num_views=V, out_dim=D)
-    decoder = DiffusionDecoder(D, 4, A, T, d_model=32, depth=1, heads=4, dropout=0.0)
+    decoder = DiffusionDecoder(D, 4, A, T, hidden_dim=32, layers=1, heads=4, dropout=0.0)
     sel = selector()
     context, actions = inputs()
     next_images = torch.rand(B, V, 3, 32, 32, generator=torch.Generator().manual_seed(6))

@@ -11,6 +11,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -137,8 +138,26 @@ def test_meta_json(tiny_reference: Path) -> None:
 
 
 def test_workers_2_write_the_same_bytes_as_workers_1(tiny_reference: Path, tiny: str, tmp_path: Path):
-    collect(tiny, tmp_path, TINY_EPISODES, image_size=TINY_SIZE, workers=2, progress=False)
+    # Watch the folder while it fills: at every instant it must hold a prefix of the final seeds
+    # (results are committed in seed order), which is what makes a killed run resumable exactly.
+    seen: list[tuple[int, ...]] = []
+    stop = threading.Event()
+
+    def watch() -> None:
+        while not stop.is_set():
+            seen.append(tuple(episode_io.episode_files(tmp_path)))
+            time.sleep(0.002)
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    try:
+        collect(tiny, tmp_path, TINY_EPISODES, image_size=TINY_SIZE, workers=2, progress=False)
+    finally:
+        stop.set()
+        watcher.join()
     assert digest(tmp_path) == digest(tiny_reference)
+    prefixes = {tuple(REFERENCE_SEEDS[:k]) for k in range(len(REFERENCE_SEEDS) + 1)}
+    assert set(seen) <= prefixes and len(set(seen)) > 2
 
 
 def test_keep_failed_and_compression(tiny_reference: Path, tiny: str, tmp_path: Path):

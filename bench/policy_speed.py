@@ -1,0 +1,170 @@
+"""Training and inference speed of the policies, at the CPU size and at the paper size.
+
+For Diffusion Policy, MAE-Diffusion and MAE-Select (diffusion decoder), built from the real
+experiment configs (``configs/box_in_bin_<method>.yaml``, paper size; the same plus
+``configs/cpu.yaml``, CPU size), it measures:
+
+- training samples/s: forward + backward + optimiser step of ``PolicyModule.losses`` on batches of
+  chunk pairs (MAE-Select in stage two, so the selector and both chunks run);
+- inference latency per chunk (median and 95th percentile): ``PolicyModule.act`` on one
+  observation, as the closed loop calls it once per chunk.
+
+Results go to ``bench/results/policy_speed.json``; the figures are in the README.
+
+    .venv/bin/python bench/policy_speed.py                      # CPU: both sizes (paper size briefly)
+    .venv/bin/python bench/policy_speed.py --device cuda --batch 32   # on a GPU
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+METHODS = ["dp", "mae_diffusion", "mae_select"]
+
+
+def build(method: str, cpu: bool):
+    import lightning as L
+
+    from maeselect.train import MAESelectCLI
+
+    args = ["--config", str(ROOT / "configs" / f"box_in_bin_{method}.yaml"), "--trainer.logger=false",
+            "--model.init_args.mae_ckpt=null"]
+    if cpu:
+        args[2:2] = ["--config", str(ROOT / "configs" / "cpu.yaml")]
+    elif method != "dp":
+        # Paper size without a pretraining file: the same architecture, freshly initialised.
+        args += ["--model.init_args.mvmae={patch_size: 16, embed_dim: 512, depth: 12, num_heads: 8, "
+                 "decoder_embed_dim: 512, decoder_depth: 8, decoder_num_heads: 8}"]
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore")
+        c = MAESelectCLI(L.LightningModule, L.LightningDataModule, subclass_mode_model=True,
+                         subclass_mode_data=True, args=args, run=False, auto_configure_optimizers=False)
+    return c.model, c.datamodule.hparams
+
+
+def batch_for(model, b: int, device) -> dict:
+    v, s, a = len(model.cameras), model.hparams.state_dim, model.hparams.action_dim
+    t, h = model.hparams.chunk_size, model.hparams.image_size
+    g = torch.Generator().manual_seed(0)
+    out = {}
+    for prefix in ("", "next_"):
+        out[prefix + "images"] = torch.randint(0, 256, (b, v, 3, h, h), generator=g, dtype=torch.uint8)
+        out[prefix + "qpos"] = torch.rand(b, s, generator=g)
+        out[prefix + "actions"] = torch.rand(b, t, a, generator=g)
+        out[prefix + "is_pad"] = torch.zeros(b, t, dtype=torch.bool)
+    return {k: x.to(device) for k, x in out.items()}
+
+
+def stats_for(model) -> dict:
+    s, a = model.hparams.state_dim, model.hparams.action_dim
+    return {k: {"mean": [0.5] * d, "std": [0.3] * d, "min": [0.0] * d, "max": [1.0] * d}
+            for k, d in (("qpos", s), ("action", a))}
+
+
+def sync(device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+
+
+def measure(method: str, cpu: bool, batch: int, steps: int, latency_reps: int, device) -> dict:
+    model, data = build(method, cpu)
+    model.normalizer.load_stats(stats_for(model))
+    model.to(device)
+    if model.selecting:
+        model.set_stage(2)
+    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-4)
+    x = batch_for(model, batch, device)
+    model.train()
+    times = []
+    for i in range(steps + 1):  # the first step warms up (allocations, cuDNN autotune)
+        sync(device)
+        t0 = time.perf_counter()
+        loss = model.losses(x)["total"]
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sync(device)
+        if i:
+            times.append(time.perf_counter() - t0)
+    model.eval()
+    b1 = {k: v[:1] for k, v in x.items()}
+    ids = model.view_ids.expand(1, -1) if not model.selecting else torch.zeros(1, 1, dtype=torch.long, device=device)
+    views = b1["images"][:, ids[0]].float() / 255
+    qpos = model.normalizer.normalize("qpos", b1["qpos"])
+    lat = []
+    for i in range(latency_reps + 1):
+        sync(device)
+        t0 = time.perf_counter()
+        model.act(views, ids, qpos)
+        sync(device)
+        if i:
+            lat.append(time.perf_counter() - t0)
+    lat.sort()
+    return {
+        "method": method,
+        "size": "cpu" if cpu else "paper",
+        "image_size": int(model.hparams.image_size),
+        "chunk_size": int(model.hparams.chunk_size),
+        "params_m": round(sum(p.numel() for p in model.parameters()) / 1e6, 2),
+        "batch": batch,
+        "train_samples_per_s": round(batch * len(times) / sum(times), 2),
+        "latency_ms_median": round(1000 * statistics.median(lat), 1),
+        "latency_ms_p95": round(1000 * lat[min(len(lat) - 1, int(0.95 * len(lat)))], 1),
+        "peak_mem_mb": round(torch.cuda.max_memory_allocated() / 2**20) if device.type == "cuda" else None,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--batch", type=int, default=32, help="batch at the CPU size (and paper size on a GPU)")
+    p.add_argument("--paper-batch-cpu", type=int, default=4, help="paper-size batch on a CPU (32 takes minutes)")
+    p.add_argument("--steps", type=int, default=5)
+    p.add_argument("--latency-reps", type=int, default=20)
+    p.add_argument("--sizes", default="cpu,paper")
+    p.add_argument("--out", default=str(ROOT / "bench" / "results" / "policy_speed.json"))
+    args = p.parse_args(argv)
+    device = torch.device(args.device)
+    if device.type == "cpu":
+        torch.set_num_threads(os.cpu_count() or 1)
+    rows = []
+    for size in args.sizes.split(","):
+        for method in METHODS:
+            cpu = size == "cpu"
+            batch = args.batch if cpu or device.type == "cuda" else args.paper_batch_cpu
+            steps = args.steps if cpu or device.type == "cuda" else 2
+            reps = args.latency_reps if cpu or device.type == "cuda" else 3
+            row = measure(method, cpu, batch, steps, reps, device)
+            print(json.dumps(row), flush=True)
+            rows.append(row)
+    out = {
+        "device": torch.cuda.get_device_name(0) if device.type == "cuda" else f"cpu x{torch.get_num_threads()}",
+        "platform": platform.platform(),
+        "torch": torch.__version__,
+        "command": "python bench/policy_speed.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "rows": rows,
+    }
+    path = Path(args.out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(out, indent=2))
+    tmp.replace(path)
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
