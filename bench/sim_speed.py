@@ -12,8 +12,9 @@ Writes ``bench/results/sim_speed.json`` and prints a Markdown table. Figures:
 - ``collection``: ``collect()`` episodes/min with 1 and 2 workers (wall time, including process start,
   expert planning and HDF5 writing) beside the raw rate of a bare physics-and-render loop of the same
   episodes in the same number of processes (plans precomputed, nothing recorded), and their ratio.
-  The machine is often shared, so wall-clock rates move with the load; ``cpu_ratio`` (raw CPU seconds
-  per episode over collection's, all processes and threads) is the load-independent efficiency.
+  The machine is often shared, so wall-clock rates move with the load: each collection figure is the
+  best of two interleaved runs (one with --quick), and ``cpu_ratio`` (raw CPU seconds per episode over
+  collection's, all processes and threads) is the load-independent efficiency.
 """
 
 from __future__ import annotations
@@ -118,11 +119,17 @@ def bench_task(task_id: str, quick: bool, bar: tqdm) -> dict:
     task.close()
     episodes = 2 if quick else COLLECT_EPISODES.get(task_id, 6)
     res["collection"] = {"image_size": COLLECT_SIZE, "episodes": episodes}
+    repeats = 1 if quick else 2
+    res["collection"]["repeats"] = repeats
     for workers in (1, 2):
-        eps_min, cpu, rate = _collect(task_id, episodes, workers, COLLECT_SIZE)
-        bar.update(1)
-        raw, raw_cpu = _raw(task_id, episodes, workers, cams, COLLECT_SIZE)
-        bar.update(1)
+        # Interleaved and best-of-``repeats``: other jobs on a shared machine only ever slow a run down.
+        runs, raws = [], []
+        for _ in range(repeats):
+            raws.append(_raw(task_id, episodes, workers, cams, COLLECT_SIZE))
+            runs.append(_collect(task_id, episodes, workers, COLLECT_SIZE))
+        bar.update(2)
+        eps_min, cpu, rate = max(runs[i][0] for i in range(repeats)), min(r[1] for r in runs), runs[0][2]
+        raw, raw_cpu = max(r[0] for r in raws), min(r[1] for r in raws)
         res["collection"][f"workers_{workers}"] = {
             "collect_eps_per_min": round(eps_min, 2), "raw_eps_per_min": round(raw, 2),
             "ratio": round(eps_min / raw, 3), "expert_success_rate": rate,

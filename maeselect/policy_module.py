@@ -204,8 +204,9 @@ class PolicyModule(L.LightningModule):
         spec = dm.spec
         for key in ("state_dim", "action_dim", "chunk_size"):
             if spec.get(key) is not None and spec[key] != self.hparams[key]:
+                data_dir = dm.hparams.get("data_dir", "?")
                 raise ValueError(
-                    f"model.init_args.{key} = {self.hparams[key]} but the data in {dm.hparams.get('data_dir', '?')} "
+                    f"model.init_args.{key} = {self.hparams[key]} but the data in {data_dir} "
                     f"has {key} = {spec[key]}"
                 )
         if self.selecting and not dm.hparams.get("pairs", True):
@@ -218,13 +219,53 @@ class PolicyModule(L.LightningModule):
         # What a policy needs to be rebuilt anywhere: the MV-MAE's architecture (its weights are in
         # the state dict, so the pretraining file is not needed) and the demonstrations' seeds
         # (evaluation refuses to test on them).
-        extra: dict = {"train_seeds": getattr(self, "_train_seeds", None)}
+        extra: dict = {"train_seeds": getattr(self, "_train_seeds", None), "spec": self.spec()}
         mae = getattr(self.observation, "mae", None)
         if mae is not None:
             extra["mvmae_config"] = dict(mae.config)
         checkpoint["maeselect"] = extra
 
+    def spec(self) -> dict:
+        """What a checkpoint of this module is a policy *for*: task, cameras, views, method, sizes.
+
+        Saved in every checkpoint; loading one into a module with another spec is refused."""
+        hp = self.hparams
+        return {
+            "task": hp.task,
+            "cameras": list(self.cameras),
+            "views": list(self.views) if self.views is not None else None,
+            "observation": hp.observation,
+            "decoder": type(self.decoder).__name__,
+            "selector": type(self.selector).__name__ if self.selector is not None else None,
+            "chunk_size": int(hp.chunk_size),
+            "image_size": int(hp.image_size),
+            "state_dim": int(hp.state_dim),
+            "action_dim": int(hp.action_dim),
+        }
+
     def on_load_checkpoint(self, checkpoint: dict) -> None:
+        from maeselect.policy import CheckpointError
+
+        where = getattr(self._trainer, "ckpt_path", None) if self._trainer is not None else None
+        where = f"checkpoint {where}" if where else "the checkpoint"
+        saved = checkpoint.get("maeselect", {}).get("spec")
+        if saved:
+            # Refused here, before the weights load: Lightning's strict load would report only tensor
+            # names and shapes, and a checkpoint of another task or camera set may even load silently.
+            mine = self.spec()
+            diff = [k for k in saved if k in mine and saved[k] != mine[k]]
+            if diff:
+                lines = "; ".join(f"{k}: checkpoint {saved[k]!r}, this run {mine[k]!r}" for k in diff)
+                raise CheckpointError(
+                    f"{where} is a policy of another configuration ({lines}); resume a run with the config "
+                    "it was trained with, or start a new run (model.init_args.* / data.init_args.*)"
+                )
+        fitted = checkpoint.get("state_dict", {}).get("normalizer.fitted")
+        if fitted is not None and not bool(fitted):
+            raise CheckpointError(
+                f"{where} carries no normalisation statistics (normalizer.fitted is false): it was saved "
+                "before the data module's stats were loaded and can neither act nor resume"
+            )
         self._train_seeds = checkpoint.get("maeselect", {}).get("train_seeds")
 
     def configure_callbacks(self):
@@ -252,6 +293,19 @@ class PolicyModule(L.LightningModule):
 
         sched = torch.optim.lr_scheduler.LambdaLR(opt, schedule)
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+
+    def on_after_backward(self) -> None:
+        # DDP synchronises only the parameters that require grad when it wraps the model, and the
+        # selector is frozen then (stage one). In stage two its gradients would stay per-rank: the
+        # selectors drift apart and, through gradient clipping's global norm, so does everything else.
+        # Averaging them here (before clipping) is idempotent, so harmless if DDP did track them.
+        if self.selector is None or self._trainer is None or self.trainer.world_size <= 1:
+            return
+        grads = [p.grad for p in self.selector.parameters() if p.grad is not None]
+        if grads:
+            flat = self.trainer.strategy.reduce(torch.cat([g.reshape(-1) for g in grads]), reduce_op="mean")
+            for g, avg in zip(grads, torch.split(flat, [g.numel() for g in grads]), strict=True):
+                g.copy_(avg.view_as(g))
 
     def on_train_batch_end(self, outputs, batch, batch_idx) -> None:
         if self.ema is not None:

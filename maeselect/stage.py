@@ -34,7 +34,8 @@ class SelectorStage(L.Callback):
             )
         elif int(pl_module.stage) >= 2:
             pl_module.set_stage(2)  # after a resume: re-apply requires_grad of stage two
-        pl_module.log("train/stage_switch_epoch", float(self.switch_epoch(trainer)))
+        # The same on every rank; sync_dist keeps Lightning's epoch-level reduction consistent under DDP.
+        pl_module.log("train/stage_switch_epoch", float(self.switch_epoch(trainer)), sync_dist=True)
 
     @property
     def state_key(self) -> str:

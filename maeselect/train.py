@@ -26,7 +26,6 @@ import lightning as L  # noqa: E402
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI  # noqa: E402
 
 
-
 def _network_size(image_size: int, crop_size: int | None) -> int:
     """The side of the images the networks see: the crop when cropping, else the frame."""
     return crop_size or image_size
@@ -45,6 +44,47 @@ class MAESelectCLI(LightningCLI):
             compute_fn=_network_size,
         )
         parser.link_arguments("data.init_args.task", "model.init_args.task")
+
+    def before_fit(self) -> None:
+        check_output_dirs(self.trainer)
+
+
+class OutputDirError(OSError):
+    """A folder a run writes into (checkpoints, logs, evaluation reports) cannot be written."""
+
+
+def output_dirs(trainer: L.Trainer) -> list[tuple[str, str]]:
+    """``(what, folder)`` for every folder the run will write into: the root dir, each logger's save dir,
+    each checkpoint callback's ``dirpath`` and each evaluation callback's ``out_dir``."""
+    dirs = [("trainer.default_root_dir", trainer.default_root_dir)]
+    for logger in trainer.loggers:
+        save_dir = getattr(logger, "save_dir", None)  # never .experiment: it would start the W&B run
+        if save_dir:
+            dirs.append((f"{type(logger).__name__} save_dir", save_dir))
+    for cb in trainer.callbacks:
+        for attr in ("dirpath", "out_dir"):
+            value = getattr(cb, attr, None)
+            if isinstance(value, str | os.PathLike):
+                dirs.append((f"{type(cb).__name__} {attr}", value))
+    return dirs
+
+
+def check_output_dirs(trainer: L.Trainer) -> None:
+    """Create every output folder of the run and prove it writable *before* training: otherwise the
+    first checkpoint (after a whole epoch) or the first log line is where the run would fail."""
+    for what, folder in output_dirs(trainer):
+        path = os.fspath(folder)
+        try:
+            os.makedirs(path, exist_ok=True)
+            probe = os.path.join(path, f".write_probe.{os.getpid()}")
+            with open(probe, "wb"):
+                pass
+            os.remove(probe)
+        except OSError as e:
+            raise OutputDirError(
+                f"{what} {path} is not a writable folder ({e.strerror or e}); the run writes its "
+                "checkpoints, logs and evaluation reports there: choose another folder"
+            ) from e
 
 
 def trainer_defaults() -> dict:

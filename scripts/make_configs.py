@@ -28,6 +28,11 @@ TASKS: dict[str, dict] = {
     "box_in_cabinet": dict(cameras=["top", "left"], chunk=100, epochs=1000, state_dim=7, action_dim=7),
     "box_in_bin": dict(cameras=["top", "left"], chunk=100, epochs=1000, state_dim=7, action_dim=7),
     "box_in_bin_disturbance": dict(cameras=["top", "left"], chunk=100, epochs=1000, state_dim=7, action_dim=7),
+    # RLBench tasks (MuJoCo stand-ins, maeselect/sim/rlbench_tasks.py): T = 20, 600 epochs.
+    "phone_on_base": dict(cameras=["front", "wrist"], chunk=20, epochs=600, state_dim=7, action_dim=7),
+    "pick_up_cup": dict(cameras=["front", "wrist"], chunk=20, epochs=600, state_dim=7, action_dim=7),
+    "take_umbrella": dict(cameras=["front", "wrist"], chunk=20, epochs=600, state_dim=7, action_dim=7),
+    "unplug_charger": dict(cameras=["top", "wrist"], chunk=20, epochs=600, state_dim=7, action_dim=7),
 }
 
 DECODERS: dict[str, dict] = {

@@ -13,6 +13,14 @@ Batches follow :class:`maeselect.contract.ChunkBatch`: images uint8 (B, V, 3, H,
 ``cameras``, cropped to ``crop_size`` (random crop in training unless ``random_crop`` is off, centre
 crop in validation), qpos and actions float32 in physical units (the model normalises them).
 
+Training order and resumption: the training loader shuffles with
+:class:`~maeselect.data.sampler.EpochShuffleSampler` (order and random crops a function of the seed and
+the epoch; the seed is ``seed_everything``'s), and :meth:`ChunkDataModule.state_dict` puts the
+sampler's epoch, the seed and the global torch / numpy / python (and CUDA) RNG states into every
+checkpoint. Resuming a fit from a checkpoint saved at the end of an epoch (``ModelCheckpoint``'s
+default) therefore continues with the batches, crops and model-side random draws (views, noise,
+masks, dropout) that the uninterrupted run would have used.
+
 Caching (``cache``): ``ram`` decodes, fits (resize / square crop) and keeps every episode's frames as
 uint8 in memory, once in ``setup`` in the main process, so forked DataLoader workers share the pages;
 ``none`` reads and fits frames from the HDF5 file per sample; ``auto`` picks ``ram`` when the fitted
@@ -22,6 +30,8 @@ frames of all episodes fit in ``ram_budget_gb``.
 from __future__ import annotations
 
 import logging
+import os
+import random
 import warnings
 from pathlib import Path
 
@@ -32,6 +42,7 @@ from torch.utils.data import DataLoader
 
 from maeselect.data.dataset import ChunkPairDataset, load_episode_images
 from maeselect.data.episodes import DatasetError, EpisodeInfo, list_episodes, read_meta, scan_episodes
+from maeselect.data.sampler import EpochShuffleSampler
 from maeselect.data.stats import load_or_compute_stats
 
 log = logging.getLogger(__name__)
@@ -165,6 +176,10 @@ class ChunkDataModule(pl.LightningDataModule):
         self.train_set: ChunkPairDataset | None = None
         self.val_set: ChunkPairDataset | None = None
         self._images: dict[int, np.ndarray] = {}
+        self._sampler: EpochShuffleSampler | None = None
+        self._seed: int | None = None
+        self._epoch = 0
+        """The training sampler's next epoch (restored from a checkpoint by :meth:`load_state_dict`)."""
 
     # -- Lightning hooks ------------------------------------------------------------------------
     def prepare_data(self) -> None:
@@ -247,12 +262,50 @@ class ChunkDataModule(pl.LightningDataModule):
 
     def train_dataloader(self) -> DataLoader:
         self._require_setup()
-        return self._loader(self.train_set, shuffle=True)
+        if self._seed is None:
+            seed = os.environ.get("PL_GLOBAL_SEED")  # set by seed_everything (the CLI's seed_everything)
+            self._seed = int(seed) if seed is not None else int(torch.randint(0, 2**31 - 1, ()).item())
+        if self._sampler is not None:
+            self._epoch = self._sampler.epoch  # a reloaded loader goes on where the last one stopped
+        trainer = self._trainer_or_none()
+        world, rank = (trainer.world_size, trainer.global_rank) if trainer is not None else (1, 0)
+        self._sampler = EpochShuffleSampler(self.train_set, self._seed, self._epoch, world, rank)
+        # Worker seeds come from this generator, not the global RNG: persistent workers draw them once, a
+        # resumed run once more, and a draw from the global RNG would shift the model's random stream.
+        # (The samples' crops come from the sampler's seeds, so the workers' own RNG is never used.)
+        generator = torch.Generator().manual_seed(self._seed)
+        return self._loader(self.train_set, shuffle=False, sampler=self._sampler, generator=generator)
+
+    def state_dict(self) -> dict:
+        """What a resumed fit needs to draw the same batches and random numbers (saved in checkpoints)."""
+        epoch = self._sampler.epoch if self._sampler is not None else self._epoch
+        return {"train_epoch": epoch, "seed": self._seed, "rng": _rng_states()}
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        """Restore :meth:`state_dict` when resuming a fit (a validate or test run keeps its own RNG)."""
+        self._epoch = int(state_dict.get("train_epoch", 0))
+        self._sampler = None
+        if state_dict.get("seed") is not None:
+            self._seed = int(state_dict["seed"])
+        trainer = self._trainer_or_none()
+        fitting = trainer is not None and getattr(trainer.state.fn, "value", None) == "fit"
+        if fitting and state_dict.get("rng"):
+            _set_rng_states(state_dict["rng"])
+
+    def _trainer_or_none(self):
+        try:
+            return self.trainer
+        except RuntimeError:
+            return None
 
     def val_dataloader(self) -> DataLoader | list:
         """The validation loader, or ``[]`` (Lightning then skips validation) when there is no split."""
         self._require_setup()
-        return self._loader(self.val_set, shuffle=False) if self.val_set is not None else []
+        if self.val_set is None:
+            return []
+        # A private generator for the worker seeds (centre crops need none): a draw from the global RNG
+        # would happen once with persistent workers and every epoch without, changing the model's stream.
+        return self._loader(self.val_set, shuffle=False, generator=torch.Generator().manual_seed(0))
 
     def teardown(self, stage: str | None = None) -> None:
         for ds in (self.train_set, self.val_set):
@@ -265,7 +318,7 @@ class ChunkDataModule(pl.LightningDataModule):
         """Paths of the validated episodes (index = the batch's ``episode`` field)."""
         return [e.path for e in self.episode_infos or []]
 
-    def _loader(self, dataset: ChunkPairDataset, shuffle: bool) -> DataLoader:
+    def _loader(self, dataset: ChunkPairDataset, shuffle: bool, **kwargs) -> DataLoader:
         return DataLoader(
             dataset,
             batch_size=self.batch_size,
@@ -273,6 +326,7 @@ class ChunkDataModule(pl.LightningDataModule):
             num_workers=self.num_workers,
             persistent_workers=self.num_workers > 0,
             pin_memory=torch.cuda.is_available(),
+            **kwargs,
         )
 
     def _collection_needed(self) -> str | None:
@@ -330,3 +384,29 @@ class ChunkDataModule(pl.LightningDataModule):
                                                           self.square_crop, pool)
         finally:
             pool.close()
+
+
+def _rng_states() -> dict:
+    """The global RNG states of this process, as tensors and plain Python values (``weights_only``-safe)."""
+    np_state = np.random.get_state()
+    states = {
+        "torch": torch.get_rng_state(),
+        "numpy": [np_state[0], torch.from_numpy(np_state[1].astype(np.int64)), *np_state[2:]],
+        "python": random.getstate(),
+    }
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        states["cuda"] = torch.cuda.get_rng_state_all()
+    return states
+
+
+def _set_rng_states(states: dict) -> None:
+    torch.set_rng_state(states["torch"])
+    name, keys, *rest = states["numpy"]
+    np.random.set_state((name, np.asarray(keys, dtype=np.uint32), *rest))
+    version, internal, gauss = states["python"]
+    random.setstate((version, tuple(internal), gauss))
+    cuda = states.get("cuda")
+    if cuda and torch.cuda.is_available():
+        # A run resumed on fewer GPUs restores the generators it has.
+        for i, state in enumerate(cuda[: torch.cuda.device_count()]):
+            torch.cuda.set_rng_state(state, i)

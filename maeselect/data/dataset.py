@@ -106,14 +106,19 @@ class ChunkPairDataset(Dataset):
         is_pad = steps >= len(action)
         return action[np.minimum(steps, len(action) - 1)], is_pad
 
-    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+    def __getitem__(self, key: int | tuple[int, int]) -> dict[str, torch.Tensor]:
+        """Sample ``key``: an index, or ``(index, sample_seed)`` from
+        :class:`~maeselect.data.sampler.EpochShuffleSampler` (the random crop is then drawn from the
+        seed, not from the worker's RNG, so it is the same with any number of workers and after a resume)."""
+        i, sample_seed = key if isinstance(key, tuple | list) else (key, None)
         pos, t = (int(x) for x in self.index[i])
         info = self.episodes[pos]
         times = [t, t + self.chunk_size] if self.pairs else [t]
         frames = [self._frames(pos, s) for s in times]
         if self.crop_size is not None:
             # One window for every view and both chunks: the views of a sample stay registered.
-            top, left = crop_offsets(self.image_size, self.crop_size, self.random_crop)
+            gen = torch.Generator().manual_seed(int(sample_seed)) if sample_seed is not None else None
+            top, left = crop_offsets(self.image_size, self.crop_size, self.random_crop, generator=gen)
             frames = [crop(f, top, left, self.crop_size) for f in frames]
         sample: dict[str, torch.Tensor] = {}
         for prefix, s, f in zip(("", "next_"), times, frames, strict=False):

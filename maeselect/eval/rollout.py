@@ -462,7 +462,7 @@ def evaluate(
         }
         header = json.loads(json.dumps(header))
         out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
+        _prepare_out(out)
         partial = out / EPISODES_FILE
         if not resume and partial.exists():
             partial.unlink()
@@ -528,6 +528,20 @@ def evaluate(
         return result
     finally:
         task.close()
+
+
+def _prepare_out(out: Path) -> None:
+    """Create ``out`` and prove it writable before the first episode (EvalError naming it otherwise)."""
+    import os
+
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".write_probe.{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise EvalError(f"output folder {out} is not writable ({e.strerror or e}); choose another --out") \
+            from e
 
 
 def _video_cameras(policy, task: Task, spec) -> list[str]:

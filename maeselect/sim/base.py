@@ -10,6 +10,7 @@ renders only the cameras asked for.
 from __future__ import annotations
 
 import abc
+import os
 from dataclasses import dataclass
 
 import maeselect  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
@@ -38,7 +39,10 @@ def _preload_triton() -> None:
     Both llvmpipe (the software EGL/osmesa driver) and triton bundle LLVM; loading triton *after*
     a context was made segfaults the process (seen with torch 2.14.1 + mujoco 3.8.1). Loading it
     first is harmless (0.3 s) and lets one process render and then import torch/timm/diffusers.
+    Collection workers, which only render, skip it (``MAESELECT_SKIP_TRITON_PRELOAD=1``).
     """
+    if os.environ.get("MAESELECT_SKIP_TRITON_PRELOAD") == "1":
+        return
     try:
         import triton._C.libtriton  # noqa: F401
     except ImportError:

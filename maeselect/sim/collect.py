@@ -148,6 +148,7 @@ def _init_worker(config: _Config, in_process: bool = False) -> None:
     if not in_process:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process handles Ctrl-C
         threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True).start()
+        os.environ["MAESELECT_SKIP_TRITON_PRELOAD"] = "1"  # a worker only renders: no torch, no triton
     module, name = config.task_spec.split(":")
     task = getattr(importlib.import_module(module), name)()
     _WORKER.update(config=config, task=task, in_process=in_process, closer=False)

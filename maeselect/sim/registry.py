@@ -12,6 +12,11 @@ TASKS: dict[str, str] = {
     "box_in_cabinet": "maeselect.sim.box_tasks:BoxInCabinetTask",
     "box_in_bin": "maeselect.sim.box_tasks:BoxInBinTask",
     "box_in_bin_disturbance": "maeselect.sim.box_tasks:BoxInBinDisturbanceTask",
+    # The paper's RLBench tasks as MuJoCo stand-ins (maeselect/sim/rlbench_tasks.py).
+    "phone_on_base": "maeselect.sim.phone_on_base:PhoneOnBaseTask",
+    "pick_up_cup": "maeselect.sim.pick_up_cup:PickUpCupTask",
+    "take_umbrella": "maeselect.sim.take_umbrella:TakeUmbrellaTask",
+    "unplug_charger": "maeselect.sim.unplug_charger:UnplugChargerTask",
 }
 
 

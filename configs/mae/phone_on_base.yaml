@@ -1,0 +1,71 @@
+# MV-MAE pretraining, Phone On Base (RLBench stand-in in MuJoCo), cameras front and wrist.
+# Paper values (Sec. 3.2, 4.3): 224x224 input (crops of the 240x240 frames the joint stage also
+# uses), patch 16, width 512, 12-layer encoder, 8-layer decoder, mask 0.9 + one whole view, batch 128,
+# 100 epochs, AdamW betas 0.9/0.95, weight decay 0.05, warm-up then cosine. Chunk T = 20 as the paper
+# uses for RLBench (pretraining reads single frames, so T does not change its samples; it matches the
+# joint stage, configs/phone_on_base_*.yaml).
+#   python cli.py fit --config configs/mae/phone_on_base.yaml                          # GPU, paper size
+#   python cli.py fit --config configs/mae/phone_on_base.yaml --config configs/mae/cpu.yaml  # CPU, tiny
+# The data is generated on the fly (task: phone_on_base) when data_dir holds no episodes.
+# The checkpoint the joint stage loads: runs/mae/phone_on_base/last.ckpt (maeselect.pretrain.load_mvmae).
+seed_everything: 0
+trainer:
+  max_epochs: 100
+  log_every_n_steps: 10
+  check_val_every_n_epoch: 1
+  gradient_clip_val: 1.0
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        dirpath: runs/mae/phone_on_base
+        filename: "mae-{epoch:03d}"
+        monitor: val/loss
+        mode: min
+        save_top_k: 1
+        save_last: true
+    - class_path: lightning.pytorch.callbacks.LearningRateMonitor
+      init_args:
+        logging_interval: step
+model:
+  class_path: maeselect.pretrain.MAEPretrainModule
+  init_args:
+    mae:
+      class_path: maeselect.models.mvmae.MVMAE
+      init_args:
+        num_views: 2
+        image_size: 224    # = data crop_size (linked to model.init_args.image_size and checked)
+        patch_size: 16
+        stem: conv
+        embed_dim: 512
+        depth: 12
+        num_heads: 8
+        decoder_embed_dim: 512
+        decoder_depth: 8
+        decoder_num_heads: 8
+        mlp_ratio: 4.0
+        state_dim: 7
+        mask_ratio: 0.9
+        masked_views: 1
+        target: pixels     # Eq. 1; see maeselect/models/mvmae.py for why not pixels_norm
+        loss_on: all       # Eq. 1 sums over all of O_t (as MV-MWM); see mvmae.py
+    lr: 1.5e-4
+    weight_decay: 0.05
+    betas: [0.9, 0.95]
+    warmup_epochs: 5
+    min_lr_ratio: 0.0
+    qpos_norm: minmax
+    image_log_every_n_epochs: 5
+    image_log_samples: 4
+data:
+  class_path: maeselect.data.ChunkDataModule
+  init_args:
+    data_dir: data/phone_on_base
+    task: phone_on_base
+    cameras: [front, wrist]
+    chunk_size: 20
+    image_size: 240
+    crop_size: 224
+    batch_size: 128
+    num_workers: 4
+    pairs: false
+    episodes: 50
