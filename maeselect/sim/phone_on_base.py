@@ -1,12 +1,12 @@
 """Phone On Base (RLBench stand-in): pick up a flat phone and put it into the recess of its base.
 
 Scene (see :mod:`maeselect.sim.rlbench_tasks` for the table, arm and cameras): a phone, a
-8 x 4 x 1.4 cm dark box with a blue screen on top, lying flat on the robot's left; a base, an
-11.4 x 7.4 cm slab 1 cm high whose top has a recess 1 cm larger than the phone each way inside a
-6 mm rim, on the robot's right. Placement, uniform and drawn only from the reset seed:
+8 x 4 x 1.4 cm dark box with a blue screen on top, lying flat on the robot's left; a base, a
+10.6 x 6.6 cm slab 1 cm high on the robot's right, with a rim 8 mm wide and 6 mm high around a recess
+1 cm longer and wider than the phone. Placement, uniform and drawn only from the reset seed:
 
-- phone centre x in U[0.22, 0.32], y in U[0.06, 0.16] m; its long axis turned to the base's
-  direction (yaw = atan2(y, x)) plus U[-0.4, 0.4] rad;
+- phone centre x in U[0.22, 0.32], y in U[0.06, 0.16] m; its long axis pointing away from the
+  arm (yaw = atan2(y, x)) plus U[-0.4, 0.4] rad;
 - base centre x in U[0.24, 0.34], y in U[-0.18, -0.08] m; yaw likewise.
 
 Reward stages (the highest that holds): 1 reached (``ee`` within 3 cm of the phone's centre), 2
@@ -151,6 +151,7 @@ class PhoneOnBaseTask(StandInTask):
         return self.data.mocap_pos[self._base_mocap] + rot.reshape(3, 3) @ np.asarray(local, float)
 
     def base_yaw(self) -> float:
+        """Yaw (rad) of the base's long axis (its mocap orientation is a pure yaw)."""
         q = self.data.mocap_quat[self._base_mocap]
         return float(2 * np.arctan2(q[3], q[0]))
 

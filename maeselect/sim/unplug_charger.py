@@ -13,8 +13,8 @@ breaks past a force threshold would need per-step bookkeeping and releases the c
 The joint keeps the charger on the axis after it is out too (RLBench's charger comes free).
 
 Placement, uniform and drawn only from the reset seed: the wall's face centre at radial distance
-U[0.36, 0.44] m from the base and bearing U[-0.35, 0.35] rad from +x, facing the base; socket centre
-height U[0.045, 0.075] m.
+U[0.34, 0.46] m from the arm's base and bearing U[-0.5, 0.5] rad from +x, facing the arm; socket centre
+height U[0.04, 0.09] m.
 
 Reward stages (the highest that holds): 1 reached (``ee`` within 3 cm of the grasp point, 2.9 cm in
 front of the wall on the socket's axis), 2 grasped (both fingers touch the charger), 3 loosened (it
@@ -63,7 +63,7 @@ UNPLUG_DIST = 0.04
 class ChargerLayout:
     """Planar centre (2,) of the wall's face (m), the socket's height (m) and the axis yaw (rad).
 
-    ``yaw`` points from the base to the wall; the charger comes out along -yaw.
+    ``yaw`` points from the arm's base to the wall; the charger comes out along -yaw.
     """
 
     face_xy: np.ndarray
@@ -80,9 +80,9 @@ class UnplugChargerTask(StandInTask):
     episode_len = 160
     reward_stages = ("reached", "grasped", "loosened", "unplugged")
 
-    distance_range = (0.36, 0.44)
-    bearing_range = (-0.35, 0.35)
-    socket_z_range = (0.045, 0.075)
+    distance_range = (0.34, 0.46)
+    bearing_range = (-0.5, 0.5)
+    socket_z_range = (0.04, 0.09)
 
     approach = 0.09
     """Distance (m) in front of the grasp point where the expert lines up with the socket axis."""

@@ -22,6 +22,7 @@ import cli
 from maeselect.train import MAESelectCLI, trainer_defaults
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+pytestmark = pytest.mark.filterwarnings("ignore:LightningCLI.s args parameter")
 EXPERIMENTS = {
     "mae_select": [CONFIGS / "box_in_bin_mae_select.yaml", CONFIGS / "cpu.yaml"],
     "mv_mae": [CONFIGS / "mae" / "box_in_bin.yaml", CONFIGS / "mae" / "cpu.yaml"],
