@@ -41,7 +41,8 @@ def measure(task_id: str, seeds: range) -> dict:
         "successes": sum(r["success"] for r in results),
         "success_rate": sum(r["success"] for r in results) / n,
         "stage_fractions": {
-            name: sum(r["max_reward"] >= i + 1 for r in results) / n for i, name in enumerate(task.reward_stages)
+            name: sum(r["max_reward"] >= i + 1 for r in results) / n
+            for i, name in enumerate(task.reward_stages)
         },
         "failed_seeds": [r["seed"] for r in results if not r["success"]],
         "seconds_per_episode": round((time.perf_counter() - t0) / n, 3),
@@ -56,8 +57,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default=str(ROOT / "bench" / "results" / "expert_success.json"))
     args = p.parse_args(argv)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
-    out = {"command": "python bench/expert_success.py " + " ".join(sys.argv[1:] if argv is None else argv),
-           "seeds": [seeds.start, seeds.stop - 1], "tasks": {}}
+    out = {
+        "command": "python bench/expert_success.py " + " ".join(sys.argv[1:] if argv is None else argv),
+        "seeds": [seeds.start, seeds.stop - 1],
+        "tasks": {},
+    }
     for task_id in args.tasks.split(","):
         out["tasks"][task_id] = row = measure(task_id, seeds)
         print(f"{task_id:>24}: {row['successes']}/{row['episodes']} ({row['seconds_per_episode']} s/episode)")

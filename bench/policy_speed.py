@@ -40,18 +40,31 @@ def build(method: str, cpu: bool):
 
     from maeselect.train import MAESelectCLI
 
-    args = ["--config", str(ROOT / "configs" / f"box_in_bin_{method}.yaml"), "--trainer.logger=false",
-            "--model.init_args.mae_ckpt=null"]
+    args = [
+        "--config",
+        str(ROOT / "configs" / f"box_in_bin_{method}.yaml"),
+        "--trainer.logger=false",
+        "--model.init_args.mae_ckpt=null",
+    ]
     if cpu:
         args[2:2] = ["--config", str(ROOT / "configs" / "cpu.yaml")]
     elif method != "dp":
         # Paper size without a pretraining file: the same architecture, freshly initialised.
-        args += ["--model.init_args.mvmae={patch_size: 16, embed_dim: 512, depth: 12, num_heads: 8, "
-                 "decoder_embed_dim: 512, decoder_depth: 8, decoder_num_heads: 8}"]
+        args += [
+            "--model.init_args.mvmae={patch_size: 16, embed_dim: 512, depth: 12, num_heads: 8, "
+            "decoder_embed_dim: 512, decoder_depth: 8, decoder_num_heads: 8}"
+        ]
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore")
-        c = MAESelectCLI(L.LightningModule, L.LightningDataModule, subclass_mode_model=True,
-                         subclass_mode_data=True, args=args, run=False, auto_configure_optimizers=False)
+        c = MAESelectCLI(
+            L.LightningModule,
+            L.LightningDataModule,
+            subclass_mode_model=True,
+            subclass_mode_data=True,
+            args=args,
+            run=False,
+            auto_configure_optimizers=False,
+        )
     return c.model, c.datamodule.hparams
 
 
@@ -70,8 +83,10 @@ def batch_for(model, b: int, device) -> dict:
 
 def stats_for(model) -> dict:
     s, a = model.hparams.state_dim, model.hparams.action_dim
-    return {k: {"mean": [0.5] * d, "std": [0.3] * d, "min": [0.0] * d, "max": [1.0] * d}
-            for k, d in (("qpos", s), ("action", a))}
+    return {
+        k: {"mean": [0.5] * d, "std": [0.3] * d, "min": [0.0] * d, "max": [1.0] * d}
+        for k, d in (("qpos", s), ("action", a))
+    }
 
 
 def sync(device) -> None:
@@ -101,7 +116,11 @@ def measure(method: str, cpu: bool, batch: int, steps: int, latency_reps: int, d
             times.append(time.perf_counter() - t0)
     model.eval()
     b1 = {k: v[:1] for k, v in x.items()}
-    ids = model.view_ids.expand(1, -1) if not model.selecting else torch.zeros(1, 1, dtype=torch.long, device=device)
+    ids = (
+        model.view_ids.expand(1, -1)
+        if not model.selecting
+        else torch.zeros(1, 1, dtype=torch.long, device=device)
+    )
     views = b1["images"][:, ids[0]].float() / 255
     qpos = model.normalizer.normalize("qpos", b1["qpos"])
     lat = []
@@ -131,7 +150,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--device", default="cpu")
     p.add_argument("--batch", type=int, default=32, help="batch at the CPU size (and paper size on a GPU)")
-    p.add_argument("--paper-batch-cpu", type=int, default=4, help="paper-size batch on a CPU (32 takes minutes)")
+    p.add_argument(
+        "--paper-batch-cpu", type=int, default=4, help="paper-size batch on a CPU (32 takes minutes)"
+    )
     p.add_argument("--steps", type=int, default=5)
     p.add_argument("--latency-reps", type=int, default=20)
     p.add_argument("--sizes", default="cpu,paper")
@@ -151,7 +172,9 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(row), flush=True)
             rows.append(row)
     out = {
-        "device": torch.cuda.get_device_name(0) if device.type == "cuda" else f"cpu x{torch.get_num_threads()}",
+        "device": torch.cuda.get_device_name(0)
+        if device.type == "cuda"
+        else f"cpu x{torch.get_num_threads()}",
         "platform": platform.platform(),
         "torch": torch.__version__,
         "command": "python bench/policy_speed.py " + " ".join(argv if argv is not None else sys.argv[1:]),

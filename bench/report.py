@@ -1,6 +1,6 @@
 """Print the README's speed and expert tables from the JSON files under bench/results/.
 
-    .venv/bin/python bench/report.py            # Markdown on stdout
+.venv/bin/python bench/report.py            # Markdown on stdout
 """
 
 from __future__ import annotations
@@ -18,68 +18,113 @@ def load(name: str) -> dict | None:
 
 
 def experts(d: dict) -> list[str]:
-    lines = [f"Expert success, joint-space replay, seeds {d['seeds'][0]}..{d['seeds'][1]} (`{d['command']}`):", "",
-             "| task | success | reward stages reached | s / episode |", "|---|---|---|---|"]
+    lines = [
+        f"Expert success, joint-space replay, seeds {d['seeds'][0]}..{d['seeds'][1]} (`{d['command']}`):",
+        "",
+        "| task | success | reward stages reached | s / episode |",
+        "|---|---|---|---|",
+    ]
     for task, r in d["tasks"].items():
         stages = ", ".join(f"{k} {v:.0%}" for k, v in r["stage_fractions"].items())
-        lines.append(f"| `{task}` | {r['successes']}/{r['episodes']} ({r['success_rate']:.0%}) | {stages} | "
-                     f"{r['seconds_per_episode']} |")
+        lines.append(
+            f"| `{task}` | {r['successes']}/{r['episodes']} ({r['success_rate']:.0%}) | {stages} | "
+            f"{r['seconds_per_episode']} |"
+        )
     return lines
 
 
 def sim(d: dict) -> list[str]:
-    lines = [f"Simulation (`{d['command']}`; control steps/s at 50 Hz):", "",
-             "| task | physics only | 1 cam 96 | 2 cams 96 | 1 cam 224 | 2 cams 224 | collect / raw, 1 worker "
-             "| collect / raw, 2 workers |", "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"Simulation (`{d['command']}`; control steps/s at 50 Hz):",
+        "",
+        "| task | physics only | 1 cam 96 | 2 cams 96 | 1 cam 224 | 2 cams 224 | collect / raw, 1 worker "
+        "| collect / raw, 2 workers |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for task, r in d["tasks"].items():
         rs = r["render_steps_per_s"]
         c = r["collection"]
-        cells = [f"{c[w]['collect_eps_per_min']} / {c[w]['raw_eps_per_min']} ep/min ({c[w]['ratio']:.2f})"
-                 for w in ("workers_1", "workers_2")]
-        lines.append(f"| `{task}` | {r['physics_steps_per_s']:.0f} | {rs['1cam_96']:.0f} | {rs['2cam_96']:.0f} | "
-                     f"{rs['1cam_224']:.0f} | {rs['2cam_224']:.0f} | {cells[0]} | {cells[1]} |")
+        cells = [
+            f"{c[w]['collect_eps_per_min']} / {c[w]['raw_eps_per_min']} ep/min ({c[w]['ratio']:.2f})"
+            for w in ("workers_1", "workers_2")
+        ]
+        lines.append(
+            f"| `{task}` | {r['physics_steps_per_s']:.0f} | {rs['1cam_96']:.0f} | {rs['2cam_96']:.0f} | "
+            f"{rs['1cam_224']:.0f} | {rs['2cam_224']:.0f} | {cells[0]} | {cells[1]} |"
+        )
     return lines
 
 
 def loader(d: dict) -> list[str]:
-    lines = [f"Loader (`{d['command']}`): samples/s at batch {d['batch_size']}, 2 views, 96x96, chunk pairs; "
-             "MB per 400-step episode in brackets.", "",
-             "| storage | cache=ram, workers 0 / 1 / 2 | cache=none, workers 0 / 1 / 2 |", "|---|---|---|"]
+    lines = [
+        f"Loader (`{d['command']}`): samples/s at batch {d['batch_size']}, 2 views, 96x96, chunk pairs; "
+        "MB per 400-step episode in brackets.",
+        "",
+        "| storage | cache=ram, workers 0 / 1 / 2 | cache=none, workers 0 / 1 / 2 |",
+        "|---|---|---|",
+    ]
     rows: dict = {}
     for r in d["results"]:
         rows.setdefault(r["storage"], {}).setdefault(r["cache"], {})[r["num_workers"]] = r["samples_per_s"]
     for storage, caches in rows.items():
-        cells = [" / ".join(f"{caches.get(c, {}).get(w, float('nan')):.0f}" for w in (0, 1, 2)) for c in ("ram", "none")]
-        lines.append(f"| {storage} ({d['file_mb_per_episode'].get(storage, '?')} MB) | {cells[0]} | {cells[1]} |")
+        cells = [
+            " / ".join(f"{caches.get(c, {}).get(w, float('nan')):.0f}" for w in (0, 1, 2))
+            for c in ("ram", "none")
+        ]
+        lines.append(
+            f"| {storage} ({d['file_mb_per_episode'].get(storage, '?')} MB) | {cells[0]} | {cells[1]} |"
+        )
     return lines
 
 
 def mae(d: dict) -> list[str]:
-    lines = [f"MV-MAE (`{d['command']}`, {d['device']}, {d['threads']} thread(s)):", "",
-             "| size | image / patch / width / layers | batch | fwd+bwd samples/s | context() samples/s | params | "
-             "peak memory |", "|---|---|---|---|---|---|---|"]
+    lines = [
+        f"MV-MAE (`{d['command']}`, {d['device']}, {d['threads']} thread(s)):",
+        "",
+        "| size | image / patch / width / layers | batch | fwd+bwd samples/s | context() samples/s "
+        "| params | "
+        "peak memory |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in d["results"]:
         c = r["config"]
-        mem = f"{r['peak_cuda_mb']} MB GPU" if r.get("peak_cuda_mb") else f"{r['peak_rss_growth_mb']} MB RSS growth"
-        lines.append(f"| {r['size']} | {c['image_size']} / {c['patch_size']} / {c['embed_dim']} / "
-                     f"{c['depth']}+{c['decoder_depth']} | {r['batch']} | {r['fwd_bwd_samples_per_s']} | "
-                     f"{r['context_samples_per_s']} | {r['params_m']} M | {mem} |")
+        mem = (
+            f"{r['peak_cuda_mb']} MB GPU"
+            if r.get("peak_cuda_mb")
+            else f"{r['peak_rss_growth_mb']} MB RSS growth"
+        )
+        lines.append(
+            f"| {r['size']} | {c['image_size']} / {c['patch_size']} / {c['embed_dim']} / "
+            f"{c['depth']}+{c['decoder_depth']} | {r['batch']} | {r['fwd_bwd_samples_per_s']} | "
+            f"{r['context_samples_per_s']} | {r['params_m']} M | {mem} |"
+        )
     return lines
 
 
 def policy(d: dict) -> list[str]:
-    lines = [f"Policies (`{d['command']}`, {d['device']}):", "",
-             "| method | size | input | params | batch | train samples/s | latency per chunk, median / p95 |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        f"Policies (`{d['command']}`, {d['device']}):",
+        "",
+        "| method | size | input | params | batch | train samples/s | latency per chunk, median / p95 |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in d["rows"]:
-        lines.append(f"| {r['method']} | {r['size']} | {r['image_size']} px, T={r['chunk_size']} | {r['params_m']} M | "
-                     f"{r['batch']} | {r['train_samples_per_s']} | {r['latency_ms_median']} / {r['latency_ms_p95']} ms |")
+        lines.append(
+            f"| {r['method']} | {r['size']} | {r['image_size']} px, T={r['chunk_size']} | "
+            f"{r['params_m']} M | {r['batch']} | {r['train_samples_per_s']} | "
+            f"{r['latency_ms_median']} / {r['latency_ms_p95']} ms |"
+        )
     return lines
 
 
 def main() -> int:
-    for name, fn in (("expert_success", experts), ("sim_speed", sim), ("loader_speed", loader),
-                     ("mae_speed", mae), ("policy_speed", policy)):
+    for name, fn in (
+        ("expert_success", experts),
+        ("sim_speed", sim),
+        ("loader_speed", loader),
+        ("mae_speed", mae),
+        ("policy_speed", policy),
+    ):
         d = load(name)
         if d is None:
             print(f"(no bench/results/{name}.json yet)\n")

@@ -33,7 +33,10 @@ class Normalizer(nn.Module):
     """
 
     def __init__(
-        self, stats: dict | None = None, mode: str | dict[str, str] = "minmax", dims: dict[str, int] | None = None
+        self,
+        stats: dict | None = None,
+        mode: str | dict[str, str] = "minmax",
+        dims: dict[str, int] | None = None,
     ):
         super().__init__()
         modes = dict(mode) if isinstance(mode, dict) else {key: mode for key in KEYS}

@@ -75,7 +75,8 @@ class CheckpointPolicy:
         hp = ckpt.get("hyper_parameters", {})
         if hp.get("_class_path", "").rsplit(".", 1)[-1] != "PolicyModule" and "decoder" not in hp:
             raise CheckpointError(
-                f"{path} is not a policy checkpoint (hyper-parameters of {hp.get('_class_path', 'unknown')}); "
+                f"{path} is not a policy checkpoint "
+                f"(hyper-parameters of {hp.get('_class_path', 'unknown')}); "
                 "an MV-MAE pretraining checkpoint goes into model.init_args.mae_ckpt"
             )
         state = ckpt.get("state_dict", {})
@@ -89,7 +90,9 @@ class CheckpointPolicy:
             overrides = {"mae_ckpt": None, "mvmae": _without_dims(mvmae_config)}
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="MV-MAE is freshly initialised")
-            module = PolicyModule.load_from_checkpoint(path, map_location="cpu", weights_only=False, **overrides)
+            module = PolicyModule.load_from_checkpoint(
+                path, map_location="cpu", weights_only=False, **overrides
+            )
         policy = cls(module, device=device, seed=seed)
         policy.train_seeds = ckpt.get("maeselect", {}).get("train_seeds")
         policy.checkpoint = str(path)

@@ -45,20 +45,64 @@ def main() -> int:
     OUT.mkdir(exist_ok=True)
     configs = ROOT / "configs"
     # 72 px frames: the CPU overlays crop them to 64 for the networks.
-    run("1/4 collect", ["collect", "--task", TASK, "--episodes", EPISODES, "--out", f"data/{TASK}",
-                        "--image-size", "72", "--workers", "2"])
-    run("2/4 pretrain the MV-MAE", ["fit", "--config", str(configs / "mae" / f"{TASK}.yaml"),
-                                    "--config", str(configs / "mae" / "cpu.yaml"), "--trainer.max_epochs=12"])
+    run(
+        "1/4 collect",
+        [
+            "collect",
+            "--task",
+            TASK,
+            "--episodes",
+            EPISODES,
+            "--out",
+            f"data/{TASK}",
+            "--image-size",
+            "72",
+            "--workers",
+            "2",
+        ],
+    )
+    run(
+        "2/4 pretrain the MV-MAE",
+        [
+            "fit",
+            "--config",
+            str(configs / "mae" / f"{TASK}.yaml"),
+            "--config",
+            str(configs / "mae" / "cpu.yaml"),
+            "--trainer.max_epochs=12",
+        ],
+    )
     mae_ckpt = OUT / "runs" / "mae" / TASK / "last.ckpt"
-    run("3/4 train MAE-Select", ["fit", "--config", str(configs / f"{TASK}_mae_select.yaml"),
-                                 "--config", str(configs / "cpu.yaml"), f"--model.init_args.mae_ckpt={mae_ckpt}",
-                                 "--trainer.max_epochs=12", "--trainer.limit_train_batches=20"])
+    run(
+        "3/4 train MAE-Select",
+        [
+            "fit",
+            "--config",
+            str(configs / f"{TASK}_mae_select.yaml"),
+            "--config",
+            str(configs / "cpu.yaml"),
+            f"--model.init_args.mae_ckpt={mae_ckpt}",
+            "--trainer.max_epochs=12",
+            "--trainer.limit_train_batches=20",
+        ],
+    )
     policy_ckpt = newest("runs/maeselect/*/checkpoints/last.ckpt")
-    run("4/4 evaluate", ["eval", "--ckpt_path", str(policy_ckpt), "--episodes", "10", "--out", "eval", "--video"])
+    run(
+        "4/4 evaluate",
+        ["eval", "--ckpt_path", str(policy_ckpt), "--episodes", "10", "--out", "eval", "--video"],
+    )
     report = json.loads((OUT / "eval" / "eval.json").read_text())
     print("\n=== summary (demo_out/eval/eval.json)")
-    for key in ("task", "method", "n_episodes", "successes", "success_rate", "ci95", "stage_fractions",
-                "view_counts"):
+    for key in (
+        "task",
+        "method",
+        "n_episodes",
+        "successes",
+        "success_rate",
+        "ci95",
+        "stage_fractions",
+        "view_counts",
+    ):
         value = report.get(key)
         if key == "view_counts" and isinstance(value, dict):
             value = value.get("overall")

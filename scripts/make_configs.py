@@ -27,7 +27,9 @@ TASKS: dict[str, dict] = {
     "insertion": dict(cameras=["top", "front"], chunk=100, epochs=1000, state_dim=14, action_dim=14),
     "box_in_cabinet": dict(cameras=["top", "left"], chunk=100, epochs=1000, state_dim=7, action_dim=7),
     "box_in_bin": dict(cameras=["top", "left"], chunk=100, epochs=1000, state_dim=7, action_dim=7),
-    "box_in_bin_disturbance": dict(cameras=["top", "left"], chunk=100, epochs=1000, state_dim=7, action_dim=7),
+    "box_in_bin_disturbance": dict(
+        cameras=["top", "left"], chunk=100, epochs=1000, state_dim=7, action_dim=7
+    ),
     # RLBench tasks (MuJoCo stand-ins, maeselect/sim/rlbench_tasks.py): T = 20, 600 epochs.
     "phone_on_base": dict(cameras=["front", "wrist"], chunk=20, epochs=600, state_dim=7, action_dim=7),
     "pick_up_cup": dict(cameras=["front", "wrist"], chunk=20, epochs=600, state_dim=7, action_dim=7),
@@ -40,8 +42,9 @@ DECODERS: dict[str, dict] = {
     "diffusion": dict(
         decoder={
             "class_path": "maeselect.models.decoders.diffusion.DiffusionDecoder",
-            "init_args": dict(hidden_dim=256, layers=8, heads=4, dropout=0.1, num_train_steps=100,
-                              num_inference_steps=10),
+            "init_args": dict(
+                hidden_dim=256, layers=8, heads=4, dropout=0.1, num_train_steps=100, num_inference_steps=10
+            ),
         },
         normalization="minmax",
         lr=1.0e-4,
@@ -51,8 +54,17 @@ DECODERS: dict[str, dict] = {
     "act": dict(
         decoder={
             "class_path": "maeselect.models.decoders.act.ACTDecoder",
-            "init_args": dict(hidden_dim=512, heads=8, encoder_layers=4, memory_layers=4, layers=7,
-                              ffn_dim=3200, dropout=0.1, latent_dim=32, kl_weight=10.0),
+            "init_args": dict(
+                hidden_dim=512,
+                heads=8,
+                encoder_layers=4,
+                memory_layers=4,
+                layers=7,
+                ffn_dim=3200,
+                dropout=0.1,
+                latent_dim=32,
+                kl_weight=10.0,
+            ),
         },
         normalization="meanstd",
         lr=1.0e-5,
@@ -68,14 +80,29 @@ METHODS: dict[str, tuple[str, str, bool, str]] = {
     "mae_encoder": ("mae_encoder", "diffusion", False, "MAE-Encoder (Table 3): MV-MAE encoder tokens only"),
     "act": ("resnet", "act", False, "ACT (Table 2): ResNet-18 backbone + CVAE transformer"),
     "mae_act": ("mae_context", "act", False, "MAE-ACT (Table 2): MV-MAE context C_t + ACT decoder"),
-    "mae_select": ("mae_context", "diffusion", True, "MAE-Select (Algorithm 1): MV-MAE + diffusion + selector"),
+    "mae_select": (
+        "mae_context",
+        "diffusion",
+        True,
+        "MAE-Select (Algorithm 1): MV-MAE + diffusion + selector",
+    ),
 }
 
 # The paper's image pipeline at full scale: 224x224 network input. Frames are rendered at 240 and
 # randomly cropped to 224 in training (centre crop in evaluation), as Diffusion Policy crops.
 FRAME, CROP = 240, 224
-MVMAE_PAPER = dict(patch_size=16, stem="conv", embed_dim=512, depth=12, num_heads=8, decoder_embed_dim=512,
-                   decoder_depth=8, decoder_num_heads=8, mask_ratio=0.9, masked_views=1)
+MVMAE_PAPER = dict(
+    patch_size=16,
+    stem="conv",
+    embed_dim=512,
+    depth=12,
+    num_heads=8,
+    decoder_embed_dim=512,
+    decoder_depth=8,
+    decoder_num_heads=8,
+    mask_ratio=0.9,
+    masked_views=1,
+)
 
 
 def trainer(task: str, method: str, epochs: int) -> dict:
@@ -87,8 +114,14 @@ def trainer(task: str, method: str, epochs: int) -> dict:
             {
                 # The paper evaluates the best of the last three checkpoints, 100 epochs apart.
                 "class_path": "lightning.pytorch.callbacks.ModelCheckpoint",
-                "init_args": {"filename": "{epoch:04d}", "every_n_epochs": 100, "save_top_k": 3,
-                              "monitor": "epoch", "mode": "max", "save_last": True},
+                "init_args": {
+                    "filename": "{epoch:04d}",
+                    "every_n_epochs": 100,
+                    "save_top_k": 3,
+                    "monitor": "epoch",
+                    "mode": "max",
+                    "save_last": True,
+                },
             },
             {
                 # Closed-loop success during training: loss does not predict it.
@@ -119,8 +152,10 @@ def experiment(task: str, method: str) -> dict:
     if observation == "resnet":
         model["resnet"] = {"out_dim": 512, "spatial": "softmax" if decoder == "diffusion" else "tokens"}
     if select:
-        model["selector"] = {"class_path": "maeselect.models.selector.ViewSelector",
-                             "init_args": {"hidden": 256, "depth": 2, "heads": 4}}
+        model["selector"] = {
+            "class_path": "maeselect.models.selector.ViewSelector",
+            "init_args": {"hidden": 256, "depth": 2, "heads": 4},
+        }
         model.update(lambda1=2.0, lambda2=1.0, stage_two_at=0.5)
     else:
         model["views"] = list(t["cameras"])
@@ -152,16 +187,34 @@ CPU_OVERLAY = {
     "model": {
         "init_args": {
             "mae_ckpt": None,
-            "mvmae": dict(patch_size=8, stem="conv", embed_dim=64, depth=2, num_heads=4, decoder_embed_dim=64,
-                          decoder_depth=1, decoder_num_heads=4, mask_ratio=0.75, masked_views=1),
+            "mvmae": dict(
+                patch_size=8,
+                stem="conv",
+                embed_dim=64,
+                depth=2,
+                num_heads=4,
+                decoder_embed_dim=64,
+                decoder_depth=1,
+                decoder_num_heads=4,
+                mask_ratio=0.75,
+                masked_views=1,
+            ),
             "resnet": {"out_dim": 64, "spatial": "avg"},
             "decoder": {"init_args": {"hidden_dim": 64, "heads": 4, "ffn_dim": 128, "layers": 2}},
             "warmup_steps": 10,
             "lr": 1.0e-3,
         }
     },
-    "data": {"init_args": {"image_size": 72, "crop_size": 64, "episodes": 6, "batch_size": 16, "num_workers": 0,
-                           "collect_workers": 2}},
+    "data": {
+        "init_args": {
+            "image_size": 72,
+            "crop_size": 64,
+            "episodes": 6,
+            "batch_size": 16,
+            "num_workers": 0,
+            "collect_workers": 2,
+        }
+    },
 }
 
 
@@ -179,8 +232,13 @@ def files() -> dict[Path, str]:
         for method, (_, _, _, what) in METHODS.items():
             cams = TASKS[task]["cameras"]
             usage = f"python cli.py fit --config configs/{task}_{method}.yaml"
-            extra = "" if METHODS[method][2] else (
-                f"\nsingle view (Table 1 columns): add --model.init_args.views [{cams[0]}] or [{cams[1]}]")
+            extra = (
+                ""
+                if METHODS[method][2]
+                else (
+                    f"\nsingle view (Table 1 columns): add --model.init_args.views [{cams[0]}] or [{cams[1]}]"
+                )
+            )
             out[CONFIGS / f"{task}_{method}.yaml"] = render(
                 experiment(task, method),
                 f"{what}, task {task}, cameras {cams}. Generated by scripts/make_configs.py: edit there.\n"
@@ -189,15 +247,20 @@ def files() -> dict[Path, str]:
     # The design card's example: MAE-Select with the diffusion decoder on insertion, paper scale.
     out[CONFIGS / "act_insertion.yaml"] = render(
         experiment("insertion", "mae_select"),
-        "MAE-Select with the diffusion decoder on ACT's Bimanual Insertion (paper scale: T = 100, 1000 epochs,\n"
-        "batch 32, 224x224, views top + front). Generated by scripts/make_configs.py: edit there.\n"
+        "MAE-Select with the diffusion decoder on ACT's Bimanual Insertion (paper scale: T = 100,\n"
+        "1000 epochs, batch 32, 224x224, views top + front).\n"
+        "Generated by scripts/make_configs.py: edit there.\n"
         "python cli.py fit --config configs/act_insertion.yaml   (needs runs/mae/insertion/last.ckpt)\n"
         "swap the decoder: add --config configs/decoders/act.yaml; CPU size: add --config configs/cpu.yaml",
     )
     for name, dec in DECODERS.items():
-        overlay = {"model": {"init_args": {k: dec[k] for k in ("decoder", "normalization", "lr", "weight_decay")}}}
+        overlay = {
+            "model": {"init_args": {k: dec[k] for k in ("decoder", "normalization", "lr", "weight_decay")}}
+        }
         out[CONFIGS / "decoders" / f"{name}.yaml"] = render(
-            overlay, f"Swap any experiment's action decoder to {name}: add --config configs/decoders/{name}.yaml")
+            overlay,
+            f"Swap any experiment's action decoder to {name}: add --config configs/decoders/{name}.yaml",
+        )
     out[CONFIGS / "cpu.yaml"] = render(
         CPU_OVERLAY,
         "CPU overlay: shrinks any policy experiment to minutes on 2 cores (72 px frames cropped to 64,\n"

@@ -20,13 +20,21 @@ SIZE = 72
 
 
 def cli(args: list[str], run: bool = False):
-    from maeselect.train import MAESelectCLI, trainer_defaults
-
     import lightning as L
 
-    return MAESelectCLI(L.LightningModule, L.LightningDataModule, subclass_mode_model=True, subclass_mode_data=True,
-                        trainer_defaults=trainer_defaults(), save_config_kwargs={"overwrite": True}, args=args,
-                        run=run, auto_configure_optimizers=False)
+    from maeselect.train import MAESelectCLI, trainer_defaults
+
+    return MAESelectCLI(
+        L.LightningModule,
+        L.LightningDataModule,
+        subclass_mode_model=True,
+        subclass_mode_data=True,
+        trainer_defaults=trainer_defaults(),
+        save_config_kwargs={"overwrite": True},
+        args=args,
+        run=run,
+        auto_configure_optimizers=False,
+    )
 
 
 def overlay(path: Path) -> Path:
@@ -34,8 +42,9 @@ def overlay(path: Path) -> Path:
 
 
 def test_configs_are_generated():
-    rc = subprocess.run([sys.executable, str(ROOT / "scripts" / "make_configs.py"), "--check"], capture_output=True,
-                        text=True)
+    rc = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "make_configs.py"), "--check"], capture_output=True, text=True
+    )
     assert rc.returncode == 0, rc.stdout + rc.stderr
 
 
@@ -55,40 +64,91 @@ def bin72(tmp_path_factory):
     return out
 
 
-FAST = ["box_in_bin_dp", "box_in_bin_mae_diffusion", "box_in_bin_mae_encoder", "box_in_bin_act",
-        "box_in_bin_mae_act", "box_in_bin_mae_select"]
+FAST = [
+    "box_in_bin_dp",
+    "box_in_bin_mae_diffusion",
+    "box_in_bin_mae_encoder",
+    "box_in_bin_act",
+    "box_in_bin_mae_act",
+    "box_in_bin_mae_select",
+]
 
 
 @pytest.mark.parametrize("name", FAST)
 def test_every_method_runs_fast_dev_run(name, bin72, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    cli(["fit", "--config", str(CONFIGS / f"{name}.yaml"), "--config", str(CONFIGS / "cpu.yaml"),
-         "--trainer.fast_dev_run=true", "--trainer.logger=false", f"--data.init_args.data_dir={bin72}"], run=True)
+    cli(
+        [
+            "fit",
+            "--config",
+            str(CONFIGS / f"{name}.yaml"),
+            "--config",
+            str(CONFIGS / "cpu.yaml"),
+            "--trainer.fast_dev_run=true",
+            "--trainer.logger=false",
+            f"--data.init_args.data_dir={bin72}",
+        ],
+        run=True,
+    )
 
 
 def test_decoder_swaps_by_one_config(bin72, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    c = cli(["fit", "--config", str(CONFIGS / "box_in_bin_mae_select.yaml"), "--config",
-             str(CONFIGS / "decoders" / "act.yaml"), "--config", str(CONFIGS / "cpu.yaml"),
-             "--trainer.fast_dev_run=true", "--trainer.logger=false", f"--data.init_args.data_dir={bin72}"], run=True)
+    c = cli(
+        [
+            "fit",
+            "--config",
+            str(CONFIGS / "box_in_bin_mae_select.yaml"),
+            "--config",
+            str(CONFIGS / "decoders" / "act.yaml"),
+            "--config",
+            str(CONFIGS / "cpu.yaml"),
+            "--trainer.fast_dev_run=true",
+            "--trainer.logger=false",
+            f"--data.init_args.data_dir={bin72}",
+        ],
+        run=True,
+    )
     assert type(c.model.decoder).__name__ == "ACTDecoder" and c.model.selecting
     assert c.model.normalizer.mode == "meanstd"
 
 
 def test_mae_pretraining_config_trains(bin72, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    c = cli(["fit", "--config", str(CONFIGS / "mae" / "box_in_bin.yaml"), "--config", str(CONFIGS / "mae" / "cpu.yaml"),
-             "--trainer.fast_dev_run=true", f"--data.init_args.data_dir={bin72}",
-             f"--data.init_args.image_size={SIZE}", "--data.init_args.crop_size=64",
-             "--model.init_args.mae.init_args.image_size=64"], run=True)
+    c = cli(
+        [
+            "fit",
+            "--config",
+            str(CONFIGS / "mae" / "box_in_bin.yaml"),
+            "--config",
+            str(CONFIGS / "mae" / "cpu.yaml"),
+            "--trainer.fast_dev_run=true",
+            f"--data.init_args.data_dir={bin72}",
+            f"--data.init_args.image_size={SIZE}",
+            "--data.init_args.crop_size=64",
+            "--model.init_args.mae.init_args.image_size=64",
+        ],
+        run=True,
+    )
     assert c.trainer.state.finished
 
 
 def test_wandb_offline_run_is_written(bin72, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    cli(["fit", "--config", str(CONFIGS / "box_in_bin_dp.yaml"), "--config", str(CONFIGS / "cpu.yaml"),
-         "--trainer.max_epochs=1", "--trainer.limit_train_batches=2", "--trainer.limit_val_batches=1",
-         f"--data.init_args.data_dir={bin72}"], run=True)
+    cli(
+        [
+            "fit",
+            "--config",
+            str(CONFIGS / "box_in_bin_dp.yaml"),
+            "--config",
+            str(CONFIGS / "cpu.yaml"),
+            "--trainer.max_epochs=1",
+            "--trainer.limit_train_batches=2",
+            "--trainer.limit_val_batches=1",
+            f"--data.init_args.data_dir={bin72}",
+        ],
+        run=True,
+    )
     runs = list((tmp_path / "runs" / "wandb").glob("offline-run-*"))
     assert runs, f"no offline W&B run under {tmp_path / 'runs'}"
     assert any(f.suffix == ".wandb" for f in runs[0].iterdir())
@@ -96,9 +156,20 @@ def test_wandb_offline_run_is_written(bin72, tmp_path, monkeypatch):
     import wandb
 
     wandb.finish()  # one process runs both here; the CLI gets a new process (and run) each time
-    cli(["fit", "--config", str(CONFIGS / "box_in_bin_dp.yaml"), "--config", str(CONFIGS / "cpu.yaml"),
-         "--trainer.max_epochs=1", "--trainer.limit_train_batches=1", "--trainer.limit_val_batches=0",
-         f"--data.init_args.data_dir={bin72}"], run=True)
+    cli(
+        [
+            "fit",
+            "--config",
+            str(CONFIGS / "box_in_bin_dp.yaml"),
+            "--config",
+            str(CONFIGS / "cpu.yaml"),
+            "--trainer.max_epochs=1",
+            "--trainer.limit_train_batches=1",
+            "--trainer.limit_val_batches=0",
+            f"--data.init_args.data_dir={bin72}",
+        ],
+        run=True,
+    )
     assert len(list((tmp_path / "runs" / "wandb").glob("offline-run-*"))) == 2
 
 
@@ -106,9 +177,24 @@ def test_design_card_command_on_a_fresh_directory(tmp_path):
     """The README's example, from a directory with no data: the demonstrations are generated on the fly."""
     env = dict(os.environ, WANDB_MODE="offline")
     rc = subprocess.run(
-        [sys.executable, str(ROOT / "cli.py"), "fit", "--config", str(CONFIGS / "act_insertion.yaml"), "--config",
-         str(CONFIGS / "cpu.yaml"), "--trainer.fast_dev_run", "true", "--data.init_args.episodes", "2"],
-        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900,
+        [
+            sys.executable,
+            str(ROOT / "cli.py"),
+            "fit",
+            "--config",
+            str(CONFIGS / "act_insertion.yaml"),
+            "--config",
+            str(CONFIGS / "cpu.yaml"),
+            "--trainer.fast_dev_run",
+            "true",
+            "--data.init_args.episodes",
+            "2",
+        ],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
     )
     assert rc.returncode == 0, rc.stderr[-3000:]
     assert len(list((tmp_path / "data" / "insertion").glob("episode_*.hdf5"))) == 2
@@ -116,7 +202,18 @@ def test_design_card_command_on_a_fresh_directory(tmp_path):
 
 def test_config_typo_names_the_key(tmp_path):
     rc = subprocess.run(
-        [sys.executable, str(ROOT / "cli.py"), "fit", "--config", str(CONFIGS / "box_in_bin_dp.yaml"),
-         "--model.init_args.lamda2=0.5", "--print_config"], cwd=tmp_path, capture_output=True, text=True, timeout=300,
+        [
+            sys.executable,
+            str(ROOT / "cli.py"),
+            "fit",
+            "--config",
+            str(CONFIGS / "box_in_bin_dp.yaml"),
+            "--model.init_args.lamda2=0.5",
+            "--print_config",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert rc.returncode != 0 and "lamda2" in rc.stderr

@@ -60,7 +60,8 @@ def _build_mvmae(
             )
         if mae.image_size != image_size:
             raise ValueError(
-                f"MV-MAE checkpoint {mae_ckpt} expects {mae.image_size}px images; the policy sees {image_size}px "
+                f"MV-MAE checkpoint {mae_ckpt} expects {mae.image_size}px images; "
+                f"the policy sees {image_size}px "
                 "(set data.image_size / data.crop_size to match)"
             )
         return mae, list(mae_cameras)
@@ -69,12 +70,12 @@ def _build_mvmae(
     bad = sorted(set(options) - valid)
     if bad:
         raise ValueError(
-            f"unknown MV-MAE option(s) {bad} under model.init_args.mvmae; "
-            f"valid: {sorted(valid)}"
+            f"unknown MV-MAE option(s) {bad} under model.init_args.mvmae; valid: {sorted(valid)}"
         )
     warnings.warn(
         "MV-MAE is freshly initialised (model.init_args.mae_ckpt is null): fine for smoke tests, but the "
-        "paper's method starts from a pretrained checkpoint (python cli.py fit --config configs/mae/<task>.yaml)",
+        "paper's method starts from a pretrained checkpoint "
+        "(python cli.py fit --config configs/mae/<task>.yaml)",
         stacklevel=3,
     )
     # num_views may exceed our cameras when a policy on a camera subset is rebuilt from its checkpoint.
@@ -142,7 +143,9 @@ class ResNetObservation(ObservationEncoder):
         valid = set(inspect.signature(ResNetEncoder.__init__).parameters) - {"self", "num_views"}
         bad = sorted(set(options) - valid)
         if bad:
-            raise ValueError(f"unknown ResNet option(s) {bad} under model.init_args.resnet; valid: {sorted(valid)}")
+            raise ValueError(
+                f"unknown ResNet option(s) {bad} under model.init_args.resnet; valid: {sorted(valid)}"
+            )
         self.encoder = ResNetEncoder(num_views=len(cameras), **options)
         self.out_dim = self.encoder.out_dim
 
@@ -172,4 +175,6 @@ def build_observation(
         raise ValueError(f"model.init_args.observation {kind!r} is not one of {sorted(OBSERVATIONS)}")
     if kind == "resnet":
         return ResNetObservation(cameras, image_size, state_dim, resnet=resnet)
-    return OBSERVATIONS[kind](cameras, image_size, state_dim, mae_ckpt=mae_ckpt, mvmae=mvmae, freeze=freeze_mae)
+    return OBSERVATIONS[kind](
+        cameras, image_size, state_dim, mae_ckpt=mae_ckpt, mvmae=mvmae, freeze=freeze_mae
+    )

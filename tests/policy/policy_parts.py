@@ -13,12 +13,29 @@ from maeselect.policy_module import PolicyModule
 
 CAMERAS = ["top", "left"]
 S, A, T, H = 5, 4, 6, 32
-TINY_MAE = dict(patch_size=8, embed_dim=32, depth=1, num_heads=2, decoder_embed_dim=32, decoder_depth=1,
-                decoder_num_heads=2, mask_ratio=0.75, masked_views=1)
+TINY_MAE = dict(
+    patch_size=8,
+    embed_dim=32,
+    depth=1,
+    num_heads=2,
+    decoder_embed_dim=32,
+    decoder_depth=1,
+    decoder_num_heads=2,
+    mask_ratio=0.75,
+    masked_views=1,
+)
 DECODERS = {
     "diffusion": functools.partial(DiffusionDecoder, hidden_dim=32, layers=1, heads=2, dropout=0.0),
-    "act": functools.partial(ACTDecoder, hidden_dim=32, heads=2, encoder_layers=1, memory_layers=1, layers=2,
-                             ffn_dim=64, dropout=0.0),
+    "act": functools.partial(
+        ACTDecoder,
+        hidden_dim=32,
+        heads=2,
+        encoder_layers=1,
+        memory_layers=1,
+        layers=2,
+        ffn_dim=64,
+        dropout=0.0,
+    ),
 }
 STATS = {
     k: {"mean": [0.0] * d, "std": [1.0] * d, "min": [-1.0] * d, "max": [1.0] * d}
@@ -65,5 +82,3 @@ def make_batch(b: int = 4, seed: int = 0, pairs: bool = True) -> dict:
             next_is_pad=torch.zeros(b, T, dtype=torch.bool),
         )
     return batch
-
-

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import pytest
 import torch
-
 from policy_parts import make_batch, make_module
 
 
@@ -34,7 +33,9 @@ def test_selector_learns_only_from_next_chunk_loss(decoder):
     # theta (decoder) and phi (MV-MAE) learn from both action terms; phi also from L_MAE.
     for grads in (g_now, g_next):
         assert any(g is not None and g.abs().sum() > 0 for n, g in grads.items() if n.startswith("decoder."))
-        assert any(g is not None and g.abs().sum() > 0 for n, g in grads.items() if n.startswith("observation."))
+        assert any(
+            g is not None and g.abs().sum() > 0 for n, g in grads.items() if n.startswith("observation.")
+        )
     assert any(g is not None and g.abs().sum() > 0 for n, g in g_mae.items() if n.startswith("observation."))
 
 

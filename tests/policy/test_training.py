@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
+from policy_parts import TINY_MAE, make_module  # noqa: F401
 
 from maeselect.contract import Observation
 from maeselect.data import ChunkDataModule
 from maeselect.policy import CheckpointError, CheckpointPolicy
-from policy_parts import TINY_MAE, make_module  # noqa: F401
 
 SIZE = 32
 
@@ -22,14 +22,31 @@ def bin_data(tmp_path_factory):
     from maeselect.sim.collect import collect
 
     out = tmp_path_factory.mktemp("box_in_bin")
-    collect("box_in_bin", out, episodes=3, cameras=["top", "left"], image_size=SIZE, seed=0, workers=1,
-            progress=False)
+    collect(
+        "box_in_bin",
+        out,
+        episodes=3,
+        cameras=["top", "left"],
+        image_size=SIZE,
+        seed=0,
+        workers=1,
+        progress=False,
+    )
     return out
 
 
 def datamodule(data_dir, pairs=True, chunk=20):
-    return ChunkDataModule(str(data_dir), cameras=["top", "left"], chunk_size=chunk, image_size=SIZE,
-                           batch_size=8, num_workers=0, val_fraction=0.34, pairs=pairs, task="box_in_bin")
+    return ChunkDataModule(
+        str(data_dir),
+        cameras=["top", "left"],
+        chunk_size=chunk,
+        image_size=SIZE,
+        batch_size=8,
+        num_workers=0,
+        val_fraction=0.34,
+        pairs=pairs,
+        task="box_in_bin",
+    )
 
 
 def sim_module(**kw):
@@ -40,12 +57,21 @@ def sim_module(**kw):
     from maeselect.policy_module import PolicyModule
 
     return PolicyModule(
-        decoder=functools.partial(DiffusionDecoder, hidden_dim=32, layers=1, heads=2, dropout=0.0,
-                                  num_inference_steps=3),
-        observation="mae_context", mvmae=TINY_MAE,
+        decoder=functools.partial(
+            DiffusionDecoder, hidden_dim=32, layers=1, heads=2, dropout=0.0, num_inference_steps=3
+        ),
+        observation="mae_context",
+        mvmae=TINY_MAE,
         selector=functools.partial(ViewSelector, hidden=32, depth=1, heads=2),
-        cameras=["top", "left"], chunk_size=20, image_size=SIZE, frame_size=SIZE, task="box_in_bin",
-        state_dim=7, action_dim=7, warmup_steps=2, **kw,
+        cameras=["top", "left"],
+        chunk_size=20,
+        image_size=SIZE,
+        frame_size=SIZE,
+        task="box_in_bin",
+        state_dim=7,
+        action_dim=7,
+        warmup_steps=2,
+        **kw,
     )
 
 
@@ -61,9 +87,18 @@ class StageRecorder(L.Callback):
 
 
 def trainer(tmp_path, epochs, callbacks=(), **kw):
-    return L.Trainer(max_epochs=epochs, limit_train_batches=2, limit_val_batches=1, logger=False,
-                     enable_progress_bar=False, enable_model_summary=False, default_root_dir=tmp_path,
-                     callbacks=list(callbacks), num_sanity_val_steps=0, **kw)
+    return L.Trainer(
+        max_epochs=epochs,
+        limit_train_batches=2,
+        limit_val_batches=1,
+        logger=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        default_root_dir=tmp_path,
+        callbacks=list(callbacks),
+        num_sanity_val_steps=0,
+        **kw,
+    )
 
 
 def test_stage_two_starts_at_half_the_epochs_and_survives_resume(bin_data, tmp_path):
@@ -75,13 +110,15 @@ def test_stage_two_starts_at_half_the_epochs_and_survives_resume(bin_data, tmp_p
     assert rec.frozen == [True, True, False, False]
     # Resumed from the end of epoch 2 (already stage two): it stays in stage two.
     rec2 = StageRecorder()
-    trainer(tmp_path, 4, [rec2]).fit(sim_module(), datamodule(bin_data), ckpt_path=tmp_path / "ck" / "epoch=2.ckpt",
-                                     weights_only=False)
+    trainer(tmp_path, 4, [rec2]).fit(
+        sim_module(), datamodule(bin_data), ckpt_path=tmp_path / "ck" / "epoch=2.ckpt", weights_only=False
+    )
     assert rec2.stages == [2] and rec2.frozen == [False]
     # Resumed from the end of epoch 0: epoch 1 is stage one, then it switches on time.
     rec3 = StageRecorder()
-    trainer(tmp_path, 4, [rec3]).fit(sim_module(), datamodule(bin_data), ckpt_path=tmp_path / "ck" / "epoch=0.ckpt",
-                                     weights_only=False)
+    trainer(tmp_path, 4, [rec3]).fit(
+        sim_module(), datamodule(bin_data), ckpt_path=tmp_path / "ck" / "epoch=0.ckpt", weights_only=False
+    )
     assert rec3.stages == [1, 2, 2]
 
 
@@ -115,12 +152,16 @@ def test_checkpoint_policy_roundtrip(bin_data, tmp_path):
 
 
 def test_policy_refuses_foreign_checkpoints(tmp_path):
-    torch.save({"state_dict": {}, "hyper_parameters": {"_class_path": "maeselect.pretrain.MAEPretrainModule"}},
-               tmp_path / "mae.ckpt")
+    torch.save(
+        {"state_dict": {}, "hyper_parameters": {"_class_path": "maeselect.pretrain.MAEPretrainModule"}},
+        tmp_path / "mae.ckpt",
+    )
     with pytest.raises(CheckpointError, match="not a policy checkpoint"):
         CheckpointPolicy.from_checkpoint(tmp_path / "mae.ckpt")
-    torch.save({"state_dict": {"normalizer.fitted": torch.tensor(False)}, "hyper_parameters": {"decoder": 1}},
-               tmp_path / "nostats.ckpt")
+    torch.save(
+        {"state_dict": {"normalizer.fitted": torch.tensor(False)}, "hyper_parameters": {"decoder": 1}},
+        tmp_path / "nostats.ckpt",
+    )
     with pytest.raises(CheckpointError, match="normalisation"):
         CheckpointPolicy.from_checkpoint(tmp_path / "nostats.ckpt")
     with pytest.raises(CheckpointError, match="does not exist"):

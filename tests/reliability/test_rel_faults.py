@@ -252,3 +252,32 @@ def test_a_typo_in_a_config_file_names_the_key(yaml_text, key, tmp_path, capsys)
     assert e.value.code == 2
     err = capsys.readouterr().err
     assert f"'{key}'" in err and ("is not accepted" in err or "does not accept" in err)
+
+
+def test_an_mv_mae_checkpoint_of_other_cameras_or_sizes_is_refused(bin40, policy_ckpt, tmp_path, capsys):
+    """The joint stage's ``mae_ckpt`` (a real pretraining checkpoint) must match the policy's cameras and
+    image size; a policy checkpoint is not one, and an MV-MAE checkpoint is no policy for ``eval``."""
+    from lightning.pytorch.callbacks import ModelCheckpoint
+    from rel_parts import TINY_MAE
+
+    from maeselect.models.mvmae import MVMAE
+    from maeselect.pretrain import MAEPretrainModule
+
+    L.seed_everything(0)
+    mae = MAEPretrainModule(MVMAE(num_views=2, image_size=CROP, state_dim=7, **TINY_MAE),
+                            cameras=["top", "left"], image_log_every_n_epochs=0)
+    trainer(tmp_path, 1, [ModelCheckpoint(dirpath=tmp_path / "mae", save_last=True)],
+            limit_train_batches=1).fit(mae, datamodule(bin40, pairs=False))
+    mae_ckpt = str(tmp_path / "mae" / "last.ckpt")
+
+    with pytest.raises(ValueError, match=r"pretrained on cameras \['top', 'left'\]; the policy's cameras "
+                                         r"\['wrist'\] are not among them"):
+        tiny_policy_module(mae_ckpt=mae_ckpt, mvmae=None, cameras=["top", "wrist"])
+    with pytest.raises(ValueError, match=f"expects {CROP}px images; the policy sees 24px"):
+        tiny_policy_module(mae_ckpt=mae_ckpt, mvmae=None, image_size=24)
+    with pytest.raises(ValueError, match="is not an MV-MAE pretraining checkpoint"):
+        tiny_policy_module(mae_ckpt=str(policy_ckpt), mvmae=None)
+    assert tiny_policy_module(mae_ckpt=mae_ckpt, mvmae=None).cameras == ["top", "left"]  # the matching case
+
+    rc = cli.main(["eval", "--ckpt_path", mae_ckpt, "--out", str(tmp_path / "ev"), "--no-progress"])
+    assert rc == 2 and "is not a policy checkpoint" in capsys.readouterr().err

@@ -136,3 +136,23 @@ def test_mv_mae_pretraining_resumes_exactly(bin40, tmp_path):
     resumed, _, _ = fit(tmp_path / "resumed", bin40, make=make, pairs=False,
                         ckpt_path=tmp_path / "killed" / "ck" / "last.ckpt")
     assert_same_steps(resumed, full[6:])
+
+
+def test_random_state_round_trips_through_a_weights_only_checkpoint(tmp_path):
+    """The data module's checkpoint entry restores torch's, numpy's and Python's global RNG (and loads
+    with ``weights_only=True``, the safe default of torch.load)."""
+    import random
+
+    import numpy as np
+
+    from maeselect.data.datamodule import _rng_states, _set_rng_states
+
+    torch.manual_seed(3)
+    np.random.seed(4)
+    random.seed(5)
+    torch.save(_rng_states(), tmp_path / "rng.pt")
+    want = (torch.rand(3), np.random.rand(3), [random.random() for _ in range(3)])
+    torch.rand(10), np.random.rand(10), random.random()  # the process moves on
+    _set_rng_states(torch.load(tmp_path / "rng.pt", weights_only=True))
+    got = (torch.rand(3), np.random.rand(3), [random.random() for _ in range(3)])
+    assert torch.equal(got[0], want[0]) and np.array_equal(got[1], want[1]) and got[2] == want[2]
