@@ -217,3 +217,27 @@ def test_config_typo_names_the_key(tmp_path):
         timeout=300,
     )
     assert rc.returncode != 0 and "lamda2" in rc.stderr
+
+
+TASK_IDS = sorted({p.name.removesuffix("_mae_select.yaml") for p in CONFIGS.glob("*_mae_select.yaml")})
+
+
+@pytest.mark.parametrize("task", TASK_IDS)
+def test_every_task_runs_mae_select_fast_dev_run(task, tmp_path, monkeypatch):
+    """Each task's configs (cameras, dims, chunk) agree with the data its task collects."""
+    monkeypatch.chdir(tmp_path)
+    c = cli(
+        [
+            "fit",
+            "--config",
+            str(CONFIGS / f"{task}_mae_select.yaml"),
+            "--config",
+            str(CONFIGS / "cpu.yaml"),
+            "--trainer.fast_dev_run=true",
+            "--trainer.logger=false",
+            "--data.init_args.episodes=2",
+            "--data.init_args.collect_workers=1",
+        ],
+        run=True,
+    )
+    assert c.trainer.state.finished and c.datamodule.spec["task"] == task
