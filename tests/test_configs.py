@@ -64,32 +64,48 @@ def bin72(tmp_path_factory):
     return out
 
 
-FAST = [
-    "box_in_bin_dp",
-    "box_in_bin_mae_diffusion",
-    "box_in_bin_mae_encoder",
-    "box_in_bin_act",
-    "box_in_bin_mae_act",
-    "box_in_bin_mae_select",
-]
+@pytest.fixture(scope="module")
+def task_data(tmp_path_factory):
+    """A tiny collection per task (2 episodes at 72 px), made once and shared by the configs."""
+    from maeselect.sim.collect import collect
+
+    made: dict[str, Path] = {}
+
+    def get(task: str) -> Path:
+        if task not in made:
+            out = tmp_path_factory.mktemp(task)
+            collect(task, out, episodes=2, image_size=SIZE, seed=0, workers=1, progress=False)
+            made[task] = out
+        return made[task]
+
+    return get
 
 
-@pytest.mark.parametrize("name", FAST)
-def test_every_method_runs_fast_dev_run(name, bin72, tmp_path, monkeypatch):
+def _task_of(path: Path) -> str:
+    import yaml
+
+    return yaml.safe_load(path.read_text())["data"]["init_args"]["task"]
+
+
+@pytest.mark.parametrize("path", POLICY_CONFIGS, ids=lambda p: p.stem)
+def test_every_config_runs_fast_dev_run(path, task_data, tmp_path, monkeypatch):
+    """Each experiment config trains one step with the CPU overlay on data its own task collected."""
     monkeypatch.chdir(tmp_path)
-    cli(
+    task = _task_of(path)
+    c = cli(
         [
             "fit",
             "--config",
-            str(CONFIGS / f"{name}.yaml"),
+            str(path),
             "--config",
             str(CONFIGS / "cpu.yaml"),
             "--trainer.fast_dev_run=true",
             "--trainer.logger=false",
-            f"--data.init_args.data_dir={bin72}",
+            f"--data.init_args.data_dir={task_data(task)}",
         ],
         run=True,
     )
+    assert c.trainer.state.finished and c.datamodule.spec["task"] == task
 
 
 def test_decoder_swaps_by_one_config(bin72, tmp_path, monkeypatch):
@@ -113,20 +129,18 @@ def test_decoder_swaps_by_one_config(bin72, tmp_path, monkeypatch):
     assert c.model.normalizer.mode == "meanstd"
 
 
-def test_mae_pretraining_config_trains(bin72, tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
+@pytest.mark.parametrize("path", MAE_CONFIGS, ids=lambda p: p.stem)
+def test_every_mae_config_runs_fast_dev_run(path, task_data, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # its ModelCheckpoint and logger write relative to the working directory
     c = cli(
         [
             "fit",
             "--config",
-            str(CONFIGS / "mae" / "box_in_bin.yaml"),
+            str(path),
             "--config",
             str(CONFIGS / "mae" / "cpu.yaml"),
             "--trainer.fast_dev_run=true",
-            f"--data.init_args.data_dir={bin72}",
-            f"--data.init_args.image_size={SIZE}",
-            "--data.init_args.crop_size=64",
-            "--model.init_args.mae.init_args.image_size=64",
+            f"--data.init_args.data_dir={task_data(_task_of(path))}",
         ],
         run=True,
     )
@@ -218,26 +232,3 @@ def test_config_typo_names_the_key(tmp_path):
     )
     assert rc.returncode != 0 and "lamda2" in rc.stderr
 
-
-TASK_IDS = sorted({p.name.removesuffix("_mae_select.yaml") for p in CONFIGS.glob("*_mae_select.yaml")})
-
-
-@pytest.mark.parametrize("task", TASK_IDS)
-def test_every_task_runs_mae_select_fast_dev_run(task, tmp_path, monkeypatch):
-    """Each task's configs (cameras, dims, chunk) agree with the data its task collects."""
-    monkeypatch.chdir(tmp_path)
-    c = cli(
-        [
-            "fit",
-            "--config",
-            str(CONFIGS / f"{task}_mae_select.yaml"),
-            "--config",
-            str(CONFIGS / "cpu.yaml"),
-            "--trainer.fast_dev_run=true",
-            "--trainer.logger=false",
-            "--data.init_args.episodes=2",
-            "--data.init_args.collect_workers=1",
-        ],
-        run=True,
-    )
-    assert c.trainer.state.finished and c.datamodule.spec["task"] == task
