@@ -22,6 +22,7 @@ import yaml
 from maeselect.models.mvmae import MVMAE
 from maeselect.pretrain import MAEPretrainModule, load_mvmae, warmup_cosine
 from maeselect.sim.base import Renderer
+from maeselect.sim.registry import TASKS as REGISTRY
 
 ROOT = Path(__file__).resolve().parents[1]
 CAMERAS = ("top", "left")
@@ -237,7 +238,8 @@ def test_warmup_then_cosine():
     assert all(a >= b for a, b in zip(values, values[1:], strict=False))
 
 
-TASKS = ("insertion", "box_in_cabinet", "box_in_bin", "box_in_bin_disturbance")
+TASKS = tuple(sorted(REGISTRY))
+RLBENCH = ("phone_on_base", "pick_up_cup", "take_umbrella", "unplug_charger")  # chunk T = 20 in the paper
 QUIET = ["--trainer.logger=false", "--trainer.enable_progress_bar=false"]
 
 
@@ -264,8 +266,11 @@ def test_task_configs_carry_the_paper_values(task, tmp_path):
     raw = yaml.safe_load((ROOT / "configs" / "mae" / f"{task}.yaml").read_text())
     data = raw["data"]["init_args"]
     assert data["batch_size"] == 128 and raw["trainer"]["max_epochs"] == 100
-    assert data["task"] == task and data["data_dir"] == f"data/{task}" and data["chunk_size"] == 100
-    assert data["cameras"] == (["top", "front"] if task == "insertion" else ["top", "left"])
+    from maeselect.sim.registry import task_class
+
+    assert data["task"] == task and data["data_dir"] == f"data/{task}"
+    assert data["chunk_size"] == (20 if task in RLBENCH else 100)
+    assert data["cameras"] == list(task_class(task).default_cameras)
     assert raw["trainer"]["callbacks"][0]["init_args"]["dirpath"] == f"runs/mae/{task}"
     built = cli([f"{task}.yaml"], {"trainer.default_root_dir": str(tmp_path)})
     mae, module = built.model.mae, built.model
@@ -276,13 +281,7 @@ def test_task_configs_carry_the_paper_values(task, tmp_path):
     hp = module.hparams
     assert (hp.lr, hp.weight_decay, tuple(hp.betas)) == (1.5e-4, 0.05, (0.9, 0.95)) and hp.warmup_epochs > 0
     # The MV-MAE's state token must match the simulator's joint state.
-    try:
-        from maeselect.sim.registry import task_class
-
-        state_dim = task_class(task).state_dim
-    except ImportError:
-        pytest.skip(f"task {task} does not import on this checkout")
-    assert mae.state_dim == state_dim
+    assert mae.state_dim == task_class(task).state_dim
 
 
 def test_cpu_overlay_trains_through_lightning_cli(dataset, tmp_path):

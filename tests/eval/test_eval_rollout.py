@@ -90,10 +90,6 @@ def test_expert_through_the_loop_reproduces_its_success(tiny, tmp_path):
 
 @pytest.mark.parametrize("task_id", ["insertion", "box_in_bin"])
 def test_expert_reproduces_success_on_a_real_task(task_id, tmp_path):
-    try:
-        registry.task_class(task_id)
-    except (ImportError, AttributeError) as e:  # the task is being written by another helper
-        pytest.skip(f"task {task_id} not available yet: {e}")
     seeds = [0, 1]
     report = evaluate(
         ExpertPolicy(task_id, chunk_size=100, image_size=32),
