@@ -96,16 +96,34 @@ def trainer_defaults() -> dict:
     }
 
 
-def main(argv: list[str] | None = None) -> None:
+def _known_errors() -> tuple[type[BaseException], ...]:
+    """maeselect's own bad-input errors: each message already names the file, key or option."""
+    from maeselect.data.episodes import DatasetError, EpisodeError
+    from maeselect.policy import CheckpointError
+    from maeselect.sim.base import TaskError
+    from maeselect.sim.collect import CollectError
+
+    return (OutputDirError, CheckpointError, DatasetError, EpisodeError, TaskError, CollectError)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the Lightning CLI; maeselect's bad-input errors print one line (MAESELECT_TRACEBACK=1: all)."""
     import sys
 
-    MAESelectCLI(
-        L.LightningModule,
-        L.LightningDataModule,
-        subclass_mode_model=True,
-        subclass_mode_data=True,
-        trainer_defaults=trainer_defaults(),
-        save_config_kwargs={"overwrite": True},
-        args=None if argv is None or argv == sys.argv[1:] else argv,
-        auto_configure_optimizers=False,
-    )
+    try:
+        MAESelectCLI(
+            L.LightningModule,
+            L.LightningDataModule,
+            subclass_mode_model=True,
+            subclass_mode_data=True,
+            trainer_defaults=trainer_defaults(),
+            save_config_kwargs={"overwrite": True},
+            args=None if argv is None or argv == sys.argv[1:] else argv,
+            auto_configure_optimizers=False,
+        )
+    except _known_errors() as e:
+        if os.environ.get("MAESELECT_TRACEBACK") == "1":
+            raise
+        print(f"{(argv or sys.argv[1:] or ['fit'])[0]}: error: {e}", file=sys.stderr)
+        return 1
+    return 0

@@ -281,3 +281,18 @@ def test_an_mv_mae_checkpoint_of_other_cameras_or_sizes_is_refused(bin40, policy
 
     rc = cli.main(["eval", "--ckpt_path", mae_ckpt, "--out", str(tmp_path / "ev"), "--no-progress"])
     assert rc == 2 and "is not a policy checkpoint" in capsys.readouterr().err
+
+
+def test_fit_reports_bad_input_in_one_line(tmp_path):
+    """`cli.py fit` prints maeselect's bad-input errors as one line naming the problem, no traceback."""
+    root = Path(__file__).resolve().parents[2]
+    rc = subprocess.run(
+        [sys.executable, str(root / "cli.py"), "fit", "--config",
+         str(root / "configs" / "box_in_bin_dp.yaml"), "--config", str(root / "configs" / "cpu.yaml"),
+         f"--data.init_args.data_dir={tmp_path / 'none'}",
+         "--data.init_args.task=null", "--trainer.fast_dev_run=true", "--trainer.logger=false"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300,
+    )
+    assert rc.returncode == 1, rc.stderr[-2000:]
+    assert "fit: error:" in rc.stderr and "does not exist and no task is configured" in rc.stderr
+    assert "Traceback" not in rc.stderr
