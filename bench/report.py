@@ -117,6 +117,32 @@ def policy(d: dict) -> list[str]:
     return lines
 
 
+def perf(d: dict) -> list[str]:
+    ev, ld, rd = d["evaluation"], d["loader"], d["rendering"]
+    per = ev["per_episode_s"]
+    lines = [
+        f"Where the time goes (`{d['command']}`): MAE-Select, CPU size, chunk 20, `box_in_bin`.",
+        "",
+        "| figure | measured | target |",
+        "|---|---|---|",
+        f"| loader samples/s / MAE-Select training samples/s | {ld['loader_samples_per_s']:.0f} / "
+        f"{ld['mae_select_train_samples_per_s']} = {ld['ratio']} | >= {ld['target']} |",
+        f"| evaluation s per episode: physics / rendering / policy | {per['physics_s']} / "
+        f"{per['rendering_s']} / {per['policy_s']} | |",
+        f"| policy share of an episode | {ev['policy_fraction']:.0%} | "
+        f"<= {ev['target_policy_fraction']:.0%} |",
+        f"| rendering only the selected camera instead of both: saving | {rd['saving_fraction']:.0%} "
+        f"({rd['selected_only_s_per_episode']} vs {rd['all_candidates_s_per_episode']} s per episode) | |",
+    ]
+    for task, c in d.get("collection", {}).items():
+        if task != "source":
+            lines.append(
+                f"| collection / raw rate, `{task}`, 1 / 2 workers | {c['workers_1']['ratio']:.2f} / "
+                f"{c['workers_2']['ratio']:.2f} | >= 0.8 |"
+            )
+    return lines
+
+
 def main() -> int:
     for name, fn in (
         ("expert_success", experts),
@@ -124,6 +150,7 @@ def main() -> int:
         ("loader_speed", loader),
         ("mae_speed", mae),
         ("policy_speed", policy),
+        ("perf", perf),
     ):
         d = load(name)
         if d is None:

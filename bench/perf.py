@@ -1,0 +1,204 @@
+"""Where the time goes: the performance table of issue 7, written to bench/results/perf.json.
+
+Measured in one run, side by side, on this machine:
+
+1. training samples/s of each method at the CPU size (``--paper`` adds the paper size), and
+   inference latency per chunk (median, p95) — via ``bench/policy_speed.measure``;
+2. loader throughput divided by what MAE-Select consumes in training (target >= 4): the real
+   ``ChunkDataModule`` (RAM cache, 0 workers, batch 32, chunk pairs) over freshly collected 72 px
+   ``box_in_bin`` episodes, against MAE-Select's CPU-size training samples/s;
+3. evaluation wall time per episode split into physics, rendering and policy, for a CPU-size
+   MAE-Select checkpoint at chunk 20 (target: policy <= 25% of an episode), from ``eval.json``;
+4. the saving from rendering only the selected camera instead of all candidate cameras;
+5. collection episodes/min against the raw physics-and-render rate (from
+   ``bench/results/sim_speed.json``, written by ``bench/sim_speed.py``).
+
+    .venv/bin/python bench/perf.py            # about 3 minutes on 2 cores
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+from policy_speed import measure  # noqa: E402
+
+TASK = "box_in_bin"
+CHUNK = 20
+
+
+def loader_rate(data_dir: Path, batches: int = 30) -> float:
+    from maeselect.data import ChunkDataModule
+
+    dm = ChunkDataModule(
+        str(data_dir),
+        cameras=["top", "left"],
+        chunk_size=CHUNK,
+        image_size=72,
+        crop_size=64,
+        batch_size=32,
+        num_workers=0,
+        val_fraction=0.0,
+        pairs=True,
+        cache="ram",
+    )
+    dm.prepare_data()
+    dm.setup("fit")
+    it, n, t0 = iter(dm.train_dataloader()), 0, None
+    for i in range(batches + 1):
+        try:
+            batch = next(it)
+        except StopIteration:
+            it = iter(dm.train_dataloader())
+            batch = next(it)
+        if i == 0:
+            t0 = time.perf_counter()  # the first batch warms the cache and the loader up
+        else:
+            n += batch["images"].shape[0]
+    return n / (time.perf_counter() - t0)
+
+
+def train_checkpoint(data_dir: Path, out: Path) -> Path:
+    """A real CPU-size MAE-Select checkpoint at chunk 20 (a few steps: timing does not need skill)."""
+    import lightning as L
+
+    from maeselect.train import MAESelectCLI
+
+    args = [
+        "fit",
+        "--config",
+        str(ROOT / "configs" / f"{TASK}_mae_select.yaml"),
+        "--config",
+        str(ROOT / "configs" / "cpu.yaml"),
+        f"--data.init_args.data_dir={data_dir}",
+        f"--data.init_args.chunk_size={CHUNK}",
+        "--trainer.max_epochs=1",
+        "--trainer.limit_train_batches=3",
+        "--trainer.limit_val_batches=0",
+        "--trainer.logger=false",
+        "--trainer.enable_progress_bar=false",
+        f"--trainer.default_root_dir={out}",
+    ]
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore")
+        cli = MAESelectCLI(
+            L.LightningModule,
+            L.LightningDataModule,
+            subclass_mode_model=True,
+            subclass_mode_data=True,
+            args=args,
+            auto_configure_optimizers=False,
+        )
+    path = out / "perf.ckpt"
+    cli.trainer.save_checkpoint(path)
+    return path
+
+
+def eval_split(ckpt: Path, out: Path, episodes: int) -> dict:
+    from maeselect.eval.rollout import evaluate
+    from maeselect.policy import CheckpointPolicy
+
+    policy = CheckpointPolicy.from_checkpoint(ckpt)
+    report = evaluate(policy, TASK, range(100000, 100000 + episodes), out, progress=False, plot=False)
+    t = report["timing"]
+    total = sum(t.get(k, 0.0) for k in ("physics_s", "rendering_s", "policy_s"))
+    per = {k: round(t.get(k, 0.0) / episodes, 3) for k in ("physics_s", "rendering_s", "policy_s")}
+    return {
+        "episodes": episodes,
+        "per_episode_s": per,
+        "policy_fraction": round(t.get("policy_s", 0.0) / total, 3) if total else None,
+        "renders_per_step": report.get("renders_per_step"),
+        "chunks_per_episode": report["episode_len"] / CHUNK,
+    }
+
+
+def render_saving(episode_len: int, size: int = 72, reps: int = 30) -> dict:
+    from maeselect.sim.registry import make
+
+    task = make(TASK)
+    task.reset(0)
+    cams = list(task.default_cameras)
+    cost = {}
+    for cam in cams:
+        task.render(cam, size)
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            task.render(cam, size)
+        cost[cam] = (time.perf_counter() - t0) / reps
+    chunks = episode_len / CHUNK
+    one = sum(cost.values()) / len(cost)
+    return {
+        "ms_per_render": {k: round(1000 * v, 2) for k, v in cost.items()},
+        "selected_only_s_per_episode": round(chunks * one, 3),
+        "all_candidates_s_per_episode": round(chunks * sum(cost.values()), 3),
+        "saving_fraction": round(1 - one / sum(cost.values()), 3),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--paper", action="store_true", help="also the paper size (slow on a CPU)")
+    p.add_argument("--episodes", type=int, default=3)
+    p.add_argument("--out", default=str(ROOT / "bench" / "results" / "perf.json"))
+    args = p.parse_args(argv)
+    torch.set_num_threads(os.cpu_count() or 1)
+    device = torch.device("cpu")
+    from maeselect.sim.collect import collect
+
+    result: dict = {"command": "python bench/perf.py " + " ".join(sys.argv[1:] if argv is None else argv)}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        data = tmp / "data"
+        collect(TASK, data, episodes=4, image_size=72, seed=0, workers=1, progress=False)
+        rows = [measure(m, True, 32, 5, 20, device) for m in ("dp", "mae_diffusion", "mae_select")]
+        if args.paper:
+            rows += [measure(m, False, 4, 2, 3, device) for m in ("dp", "mae_diffusion", "mae_select")]
+        result["training_and_latency"] = rows
+        consume = next(
+            r["train_samples_per_s"] for r in rows if r["method"] == "mae_select" and r["size"] == "cpu"
+        )
+        produce = loader_rate(data)
+        result["loader"] = {
+            "loader_samples_per_s": round(produce, 1),
+            "mae_select_train_samples_per_s": consume,
+            "ratio": round(produce / consume, 1),
+            "target": 4,
+        }
+        ckpt = train_checkpoint(data, tmp)
+        result["evaluation"] = eval_split(ckpt, tmp / "eval", args.episodes)
+        result["evaluation"]["target_policy_fraction"] = 0.25
+        result["rendering"] = render_saving(int(result["evaluation"]["chunks_per_episode"] * CHUNK))
+    sim = ROOT / "bench" / "results" / "sim_speed.json"
+    if sim.exists():
+        s = json.loads(sim.read_text())
+        result["collection"] = {
+            task: {
+                w: {k: v[w][k] for k in ("collect_eps_per_min", "raw_eps_per_min", "ratio")}
+                for w in ("workers_1", "workers_2")
+            }
+            for task, v in ((t, d["collection"]) for t, d in s["tasks"].items())
+        }
+        result["collection"]["source"] = "bench/results/sim_speed.json (python bench/sim_speed.py)"
+    path = Path(args.out)
+    tmp_path = path.with_suffix(".tmp")
+    tmp_path.write_text(json.dumps(result, indent=2))
+    tmp_path.replace(path)
+    print(json.dumps({k: v for k, v in result.items() if k != "training_and_latency"}, indent=2))
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
