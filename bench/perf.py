@@ -72,9 +72,7 @@ def loader_rate(data_dir: Path, batches: int = 30) -> float:
 
 def train_checkpoint(data_dir: Path, out: Path) -> Path:
     """A real CPU-size MAE-Select checkpoint at chunk 20 (a few steps: timing does not need skill)."""
-    import lightning as L
-
-    from maeselect.train import MAESelectCLI
+    from maeselect.train import build_cli
 
     args = [
         "fit",
@@ -93,14 +91,7 @@ def train_checkpoint(data_dir: Path, out: Path) -> Path:
     ]
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore")
-        cli = MAESelectCLI(
-            L.LightningModule,
-            L.LightningDataModule,
-            subclass_mode_model=True,
-            subclass_mode_data=True,
-            args=args,
-            auto_configure_optimizers=False,
-        )
+        cli = build_cli(args)
     path = out / "perf.ckpt"
     cli.trainer.save_checkpoint(path)
     return path

@@ -36,9 +36,7 @@ METHODS = ["dp", "mae_diffusion", "mae_select"]
 
 
 def build(method: str, cpu: bool):
-    import lightning as L
-
-    from maeselect.train import MAESelectCLI
+    from maeselect.train import build_cli
 
     args = [
         "--config",
@@ -56,15 +54,7 @@ def build(method: str, cpu: bool):
         ]
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore")
-        c = MAESelectCLI(
-            L.LightningModule,
-            L.LightningDataModule,
-            subclass_mode_model=True,
-            subclass_mode_data=True,
-            args=args,
-            run=False,
-            auto_configure_optimizers=False,
-        )
+        c = build_cli(args, run=False)
     return c.model, c.datamodule.hparams
 
 

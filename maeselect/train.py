@@ -96,6 +96,22 @@ def trainer_defaults() -> dict:
     }
 
 
+def build_cli(args: list[str] | None = None, run: bool = True) -> MAESelectCLI:
+    """The project's Lightning CLI (subclass mode, data -> model links, W&B offline default logger,
+    config.yaml overwritten); ``args`` as on the command line, ``run=False`` only instantiates."""
+    return MAESelectCLI(
+        L.LightningModule,
+        L.LightningDataModule,
+        subclass_mode_model=True,
+        subclass_mode_data=True,
+        trainer_defaults=trainer_defaults(),
+        save_config_kwargs={"overwrite": True},
+        args=args,
+        run=run,
+        auto_configure_optimizers=False,
+    )
+
+
 def _known_errors() -> tuple[type[BaseException], ...]:
     """maeselect's own bad-input errors: each message already names the file, key or option."""
     from maeselect.data.episodes import DatasetError, EpisodeError
@@ -111,16 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     import sys
 
     try:
-        MAESelectCLI(
-            L.LightningModule,
-            L.LightningDataModule,
-            subclass_mode_model=True,
-            subclass_mode_data=True,
-            trainer_defaults=trainer_defaults(),
-            save_config_kwargs={"overwrite": True},
-            args=None if argv is None or argv == sys.argv[1:] else argv,
-            auto_configure_optimizers=False,
-        )
+        build_cli(None if argv is None or argv == sys.argv[1:] else argv)
     except _known_errors() as e:
         if os.environ.get("MAESELECT_TRACEBACK") == "1":
             raise

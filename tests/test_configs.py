@@ -20,21 +20,9 @@ SIZE = 72
 
 
 def cli(args: list[str], run: bool = False):
-    import lightning as L
+    from maeselect.train import build_cli
 
-    from maeselect.train import MAESelectCLI, trainer_defaults
-
-    return MAESelectCLI(
-        L.LightningModule,
-        L.LightningDataModule,
-        subclass_mode_model=True,
-        subclass_mode_data=True,
-        trainer_defaults=trainer_defaults(),
-        save_config_kwargs={"overwrite": True},
-        args=args,
-        run=run,
-        auto_configure_optimizers=False,
-    )
+    return build_cli(args, run=run)
 
 
 def overlay(path: Path) -> Path:

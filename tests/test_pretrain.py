@@ -245,20 +245,11 @@ QUIET = ["--trainer.logger=false", "--trainer.enable_progress_bar=false"]
 
 def cli(configs: list[str], overrides: dict[str, str] | None = None):
     """The project's Lightning CLI (maeselect.train: subclass mode, data -> model links), not run."""
-    from maeselect.train import MAESelectCLI
+    from maeselect.train import build_cli
 
     args = [a for name in configs for a in ("--config", str(ROOT / "configs" / "mae" / name))]
     args += QUIET + [f"--{k}={v}" for k, v in (overrides or {}).items()]
-    return MAESelectCLI(
-        pl.LightningModule,
-        pl.LightningDataModule,
-        subclass_mode_model=True,
-        subclass_mode_data=True,
-        args=args,
-        run=False,
-        save_config_kwargs={"overwrite": True},
-        auto_configure_optimizers=False,
-    )
+    return build_cli(args, run=False)
 
 
 @pytest.mark.parametrize("task", TASKS)

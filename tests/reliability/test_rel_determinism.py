@@ -14,12 +14,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import lightning as L
 import pytest
 from rel_parts import CROP, FRAME
 
 import cli
-from maeselect.train import MAESelectCLI, trainer_defaults
+from maeselect.train import build_cli
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 pytestmark = pytest.mark.filterwarnings("ignore:LightningCLI.s args parameter")
@@ -53,8 +52,7 @@ data:
         argv += ["--config", str(c)]
     if "box_in_bin.yaml" in str(configs[0]):  # the MV-MAE's input side is set in its own options
         argv += [f"--model.init_args.mae.init_args.image_size={CROP}"]
-    MAESelectCLI(L.LightningModule, L.LightningDataModule, subclass_mode_model=True, subclass_mode_data=True,
-                 trainer_defaults=trainer_defaults(), args=[*argv, *args], auto_configure_optimizers=False)
+    build_cli([*argv, *args])
     steps = json.loads((out / "losses_rank0.json").read_text())
     assert len(steps) == 3
     return [s["loss"] for s in steps]

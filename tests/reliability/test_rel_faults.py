@@ -31,7 +31,7 @@ from rel_parts import CROP, FRAME, StepLosses, datamodule, tiny_policy_module, t
 
 import cli
 from maeselect.policy import CheckpointError
-from maeselect.train import MAESelectCLI, OutputDirError, trainer_defaults
+from maeselect.train import OutputDirError, build_cli
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "configs"
@@ -188,9 +188,7 @@ data:
 {overlay}""")
     argv = ["fit", "--config", str(CONFIGS / "box_in_bin_mae_select.yaml"),
             "--config", str(CONFIGS / "cpu.yaml"), "--config", str(cfg), "--trainer.logger=false", *args]
-    return MAESelectCLI(L.LightningModule, L.LightningDataModule, subclass_mode_model=True,
-                        subclass_mode_data=True, trainer_defaults=trainer_defaults(), args=argv,
-                        auto_configure_optimizers=False)
+    return build_cli(argv)
 
 
 @pytest.mark.parametrize("where", ["default_root_dir", "checkpoint", "eval", "logger"])
@@ -245,10 +243,7 @@ def test_a_typo_in_a_config_file_names_the_key(yaml_text, key, tmp_path, capsys)
     typo = tmp_path / "typo.yaml"
     typo.write_text(yaml_text)
     with pytest.raises(SystemExit) as e:
-        MAESelectCLI(L.LightningModule, L.LightningDataModule, subclass_mode_model=True,
-                     subclass_mode_data=True, trainer_defaults=trainer_defaults(),
-                     auto_configure_optimizers=False, run=False,
-                     args=["--config", str(CONFIGS / "box_in_bin_mae_select.yaml"), "--config", str(typo)])
+        build_cli(["--config", str(CONFIGS / "box_in_bin_mae_select.yaml"), "--config", str(typo)], run=False)
     assert e.value.code == 2
     err = capsys.readouterr().err
     assert f"'{key}'" in err and ("is not accepted" in err or "does not accept" in err)
