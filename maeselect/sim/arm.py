@@ -260,3 +260,55 @@ def radial_quat(xy: Sequence[float], pitch: float = 0.0) -> np.ndarray:
     out = np.empty(4)
     mujoco.mju_mulQuat(out, qz, qy)
     return out
+
+
+def tabletop_scene(
+    model: str, cameras: str, objects: str, option: str = "", back_wall: bool = False
+) -> str:
+    """The whole MJCF of a single-arm tabletop scene: lights, floor, backdrop walls, table, the arm
+    (:func:`arm_mjcf`), then the task's ``cameras`` and ``objects`` (MJCF fragments).
+
+    ``option`` adds attributes to ``<option>``; ``back_wall`` adds the wall behind the arm base.
+    Walls around the table give the side, front and wrist views a background instead of black.
+    """
+    parts = arm_mjcf()
+    backdrop = 'rgba="0.55 0.57 0.6 1" contype="0" conaffinity="0"'
+    back = f'<geom name="backdrop_back" type="box" pos="-0.45 0 0.3" size="0.01 0.9 0.6" {backdrop}/>'
+    return f"""
+<mujoco model="{model}">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="0.002" integrator="implicitfast" {option}/>
+  <visual>
+    <global offwidth="640" offheight="640"/>
+    <quality shadowsize="0" offsamples="0"/>
+    <!-- A near plane of a few mm keeps the palm, 2-4 cm from the wrist camera, from being clipped. -->
+    <map znear="0.002" zfar="5"/>
+    <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5" specular="0 0 0"/>
+  </visual>
+  <default>{parts["default"]}
+  </default>
+  <worldbody>
+    <light name="sun" directional="true" pos="0.3 0.3 2" dir="-0.2 -0.2 -1" diffuse="0.5 0.5 0.5"
+           castshadow="false"/>
+    <geom name="floor" type="plane" pos="0 0 -0.75" size="3 3 0.1" rgba="0.3 0.3 0.32 1"/>
+    <geom name="backdrop_right" type="box" pos="0.25 -0.7 0.3" size="0.9 0.01 0.6" {backdrop}/>
+    <geom name="backdrop_far" type="box" pos="0.9 0 0.3" size="0.01 0.9 0.6" {backdrop}/>
+    <geom name="backdrop_left" type="box" pos="0.25 0.9 0.3" size="0.9 0.01 0.6" {backdrop}/>
+    {back if back_wall else ""}
+    <geom name="table" type="box" pos="0.25 0 -0.02" size="0.5 0.6 0.02" rgba="0.42 0.45 0.5 1"/>
+    {cameras}
+    {parts["body"]}
+    {objects}
+  </worldbody>
+  <actuator>
+{parts["actuator"]}
+  </actuator>
+  <contact>{parts["contact"]}
+  </contact>
+</mujoco>"""
+
+
+def compile_scene(xml: str) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    """Model and data of an MJCF string (the single-arm tasks' ``Task._build``)."""
+    model = mujoco.MjModel.from_xml_string(xml)
+    return model, mujoco.MjData(model)

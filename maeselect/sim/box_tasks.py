@@ -158,57 +158,26 @@ class BoxTask(Task):
 
     # -- scene ------------------------------------------------------------------------------------
     def _scene_xml(self) -> str:
-        parts = arm_lib.arm_mjcf()
         top = arm_lib.lookat_xyaxes(TOP_CAMERA, (TOP_CAMERA[0], TOP_CAMERA[1], 0.0), up=(1, 0, 0))
         left = arm_lib.lookat_xyaxes(LEFT_CAMERA, LEFT_TARGET)
-        # Walls around the table give the side and wrist views a background instead of black.
-        backdrop = 'rgba="0.55 0.57 0.6 1" contype="0" conaffinity="0"'
+        cameras = (
+            f'<camera name="top" pos="{" ".join(map(str, TOP_CAMERA))}" xyaxes="{top}" fovy="45"/>\n    '
+            f'<camera name="left" pos="{" ".join(map(str, LEFT_CAMERA))}" xyaxes="{left}" fovy="45"/>'
+        )
         cubes = [_cube_body("box", BOX_RGBA, (0.27, 0.1))] + [
             _cube_body(f"distractor{i}", DISTRACTOR_RGBA[i % len(DISTRACTOR_RGBA)], (0.3, 0.3 + 0.1 * i))
             for i in range(self.num_distractors)
         ]
-        cubes_xml = "\n    ".join(cubes)
         container_xml = "\n      ".join(self._container_geoms())
-        return f"""
-<mujoco model="{self.task_id}">
-  <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.002" integrator="implicitfast"/>
-  <visual>
-    <global offwidth="640" offheight="640"/>
-    <quality shadowsize="0" offsamples="0"/>
-    <!-- Relative to the model extent (about 3.8 m): the near plane at 8 mm keeps the palm, 2-4 cm
-         from the wrist camera, from being clipped away. -->
-    <map znear="0.002" zfar="5"/>
-    <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5" specular="0 0 0"/>
-  </visual>
-  <default>{parts["default"]}
-  </default>
-  <worldbody>
-    <light name="sun" directional="true" pos="0.3 0.3 2" dir="-0.2 -0.2 -1" diffuse="0.5 0.5 0.5"
-           castshadow="false"/>
-    <geom name="floor" type="plane" pos="0 0 -0.75" size="3 3 0.1" rgba="0.3 0.3 0.32 1"/>
-    <geom name="backdrop_right" type="box" pos="0.25 -0.7 0.3" size="0.9 0.01 0.6" {backdrop}/>
-    <geom name="backdrop_far" type="box" pos="0.9 0 0.3" size="0.01 0.9 0.6" {backdrop}/>
-    <geom name="backdrop_left" type="box" pos="0.25 0.9 0.3" size="0.9 0.01 0.6" {backdrop}/>
-    <geom name="table" type="box" pos="0.25 0 -0.02" size="0.5 0.6 0.02" rgba="0.42 0.45 0.5 1"/>
-    <camera name="top" pos="{" ".join(map(str, TOP_CAMERA))}" xyaxes="{top}" fovy="45"/>
-    <camera name="left" pos="{" ".join(map(str, LEFT_CAMERA))}" xyaxes="{left}" fovy="45"/>
-    {parts["body"]}
-    <body name="container" mocap="true" pos="0.4 -0.15 0">
-      {container_xml}
-    </body>
-    {cubes_xml}
-  </worldbody>
-  <actuator>
-{parts["actuator"]}
-  </actuator>
-  <contact>{parts["contact"]}
-  </contact>
-</mujoco>"""
+        objects = (
+            f'<body name="container" mocap="true" pos="0.4 -0.15 0">\n      {container_xml}\n    </body>'
+            + "\n    "
+            + "\n    ".join(cubes)
+        )
+        return arm_lib.tabletop_scene(self.task_id, cameras, objects)
 
     def _build(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
-        model = mujoco.MjModel.from_xml_string(self._scene_xml())
-        return model, mujoco.MjData(model)
+        return arm_lib.compile_scene(self._scene_xml())
 
     # -- placement --------------------------------------------------------------------------------
     def sample_layout(self, rng: np.random.Generator) -> Layout:

@@ -149,7 +149,6 @@ class StandInTask(Task):
 
     # -- scene ------------------------------------------------------------------------------------
     def _scene_xml(self) -> str:
-        parts = arm_lib.arm_mjcf()
         pos, target, fovy = self.front_camera
         front = arm_lib.lookat_xyaxes(pos, target)
         cams = [f'<camera name="front" pos="{" ".join(map(str, pos))}" xyaxes="{front}" fovy="{fovy}"/>']
@@ -157,46 +156,17 @@ class StandInTask(Task):
             top = arm_lib.lookat_xyaxes(TOP_CAMERA, (TOP_CAMERA[0], TOP_CAMERA[1], 0.0), up=(1, 0, 0))
             top_pos = " ".join(map(str, TOP_CAMERA))
             cams.append(f'<camera name="top" pos="{top_pos}" xyaxes="{top}" fovy="45"/>')
-        cams_xml = "\n    ".join(cams)
-        # Walls around the table give the front and wrist views a background instead of black.
-        backdrop = 'rgba="0.55 0.57 0.6 1" contype="0" conaffinity="0"'
-        return f"""
-<mujoco model="{self.task_id}">
-  <compiler angle="radian" autolimits="true"/>
-  <!-- Elliptic cones, a high impratio and no-slip iterations: held objects do not creep (module doc). -->
-  <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10" noslip_iterations="4"/>
-  <visual>
-    <global offwidth="640" offheight="640"/>
-    <quality shadowsize="0" offsamples="0"/>
-    <!-- A near plane of a few mm keeps the palm, 2-4 cm from the wrist camera, from being clipped. -->
-    <map znear="0.002" zfar="5"/>
-    <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5" specular="0 0 0"/>
-  </visual>
-  <default>{parts["default"]}
-  </default>
-  <worldbody>
-    <light name="sun" directional="true" pos="0.3 0.3 2" dir="-0.2 -0.2 -1" diffuse="0.5 0.5 0.5"
-           castshadow="false"/>
-    <geom name="floor" type="plane" pos="0 0 -0.75" size="3 3 0.1" rgba="0.3 0.3 0.32 1"/>
-    <geom name="backdrop_right" type="box" pos="0.25 -0.7 0.3" size="0.9 0.01 0.6" {backdrop}/>
-    <geom name="backdrop_far" type="box" pos="0.9 0 0.3" size="0.01 0.9 0.6" {backdrop}/>
-    <geom name="backdrop_left" type="box" pos="0.25 0.9 0.3" size="0.9 0.01 0.6" {backdrop}/>
-    <geom name="backdrop_back" type="box" pos="-0.45 0 0.3" size="0.01 0.9 0.6" {backdrop}/>
-    <geom name="table" type="box" pos="0.25 0 -0.02" size="0.5 0.6 0.02" rgba="0.42 0.45 0.5 1"/>
-    {cams_xml}
-    {parts["body"]}
-    {self._objects_xml()}
-  </worldbody>
-  <actuator>
-{parts["actuator"]}
-  </actuator>
-  <contact>{parts["contact"]}
-  </contact>
-</mujoco>"""
+        # Elliptic cones, a high impratio and no-slip iterations: held objects do not creep (module doc).
+        return arm_lib.tabletop_scene(
+            self.task_id,
+            "\n    ".join(cams),
+            self._objects_xml(),
+            option='cone="elliptic" impratio="10" noslip_iterations="4"',
+            back_wall=True,
+        )
 
     def _build(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
-        model = mujoco.MjModel.from_xml_string(self._scene_xml())
-        return model, mujoco.MjData(model)
+        return arm_lib.compile_scene(self._scene_xml())
 
     def _initialize(self, rng: np.random.Generator) -> None:
         self.arm.set_qpos(self.data, arm_lib.HOME_QPOS)
