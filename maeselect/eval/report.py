@@ -54,19 +54,30 @@ def stage_fractions(max_rewards: Iterable[float], stage_names: Sequence[str]) ->
     }
 
 
-def view_counts(episode_views: Iterable[Sequence[Sequence[str]]], cameras: Sequence[str]) -> dict:
-    """How often each camera was given to the policy, overall and per chunk index.
+def view_counts(
+    episode_views: Iterable[Sequence[Sequence[str]]],
+    cameras: Sequence[str],
+    episode_stages: Iterable[Sequence[int]] | None = None,
+    stage_names: Sequence[str] = (),
+) -> dict:
+    """How often each camera was given to the policy, overall, per chunk index and per task phase.
 
     Args:
         episode_views: per episode, per chunk, the camera(s) rendered for the policy.
         cameras: the cameras to report (all of them appear, with 0 when never used).
+        episode_stages: per episode, per chunk, the stage reached before the chunk (0 = none yet);
+            None (records older than this field) leaves ``per_stage`` out.
+        stage_names: the task's reward stages, naming phase k by the stage last reached.
     Returns:
-        ``{"overall": {cam: n}, "per_chunk": [{cam: n} for chunk 0, 1, ...], "sets": {label: n}}``
-        where ``sets`` counts whole camera sets (``top+left`` for a two-view baseline).
+        ``{"overall": {cam: n}, "per_chunk": [{cam: n} for chunk 0, 1, ...], "sets": {label: n},
+        "per_stage": {phase: {cam: n}}}`` where ``sets`` counts whole camera sets (``top+left`` for a
+        two-view baseline) and ``per_stage`` keys are ``start`` (nothing reached yet) or the name of
+        the last stage reached (``grasped``: the chunks between the grasp and the next stage).
     """
     overall = Counter({c: 0 for c in cameras})
     sets: Counter = Counter()
     per_chunk: list[Counter] = []
+    episode_views = list(episode_views)
     for chunks in episode_views:
         for i, views in enumerate(chunks):
             while len(per_chunk) <= i:
@@ -75,7 +86,16 @@ def view_counts(episode_views: Iterable[Sequence[Sequence[str]]], cameras: Seque
                 overall[v] += 1
                 per_chunk[i][v] += 1
             sets[view_label(views)] += 1
-    return {"overall": dict(overall), "per_chunk": [dict(c) for c in per_chunk], "sets": dict(sets)}
+    out = {"overall": dict(overall), "per_chunk": [dict(c) for c in per_chunk], "sets": dict(sets)}
+    if episode_stages is not None:
+        phases = ["start", *stage_names]
+        per_stage = {p: Counter({c: 0 for c in cameras}) for p in phases}
+        for chunks, stages in zip(episode_views, episode_stages, strict=True):
+            for views, k in zip(chunks, stages, strict=True):
+                for v in views:
+                    per_stage[phases[min(int(k), len(phases) - 1)]][v] += 1
+        out["per_stage"] = {p: dict(c) for p, c in per_stage.items()}
+    return out
 
 
 def summarize(records: Sequence[dict], *, task, header: dict, complete: bool = True) -> dict:
@@ -107,7 +127,12 @@ def summarize(records: Sequence[dict], *, task, header: dict, complete: bool = T
         "mean_max_reward": sum(r["max_reward"] for r in records) / n if n else 0.0,
         "max_reward": task.max_reward,
         "stage_fractions": stage_fractions([r["max_reward"] for r in records], task.reward_stages),
-        "view_counts": view_counts([r["views"] for r in records], cameras),
+        "view_counts": view_counts(
+            [r["views"] for r in records],
+            cameras,
+            [r["chunk_stages"] for r in records] if all("chunk_stages" in r for r in records) else None,
+            task.reward_stages,
+        ),
         "renders": renders,
         "renders_per_step": renders / steps if steps else 0.0,
         "video_renders": sum(r.get("video_renders", 0) for r in records),

@@ -234,6 +234,8 @@ class EpisodeRecord:
     """The camera(s) given to the policy at each query (chunk), in order."""
     chunk_starts: list[int] = field(default_factory=list)
     """The control step of each query."""
+    chunk_stages: list[int] = field(default_factory=list)
+    """The task stage reached before each query (max reward so far): which views serve which phase."""
     renders: int = 0
     """Frames rendered for the policy (everything the renderer counted except video frames)."""
     video_renders: int = 0
@@ -298,6 +300,7 @@ def run_episode(
     while t < length and rec.reason is None:
         rec.views.append(list(wanted))
         rec.chunk_starts.append(t)
+        rec.chunk_stages.append(int(rec.max_reward))
         if on_query is not None:
             on_query(t)
         t0 = time.perf_counter()

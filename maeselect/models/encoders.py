@@ -1,6 +1,6 @@
 """The ResNet-18 image encoder of the Diffusion Policy and ACT baselines (Tables 1 and 2).
 
-Each view goes through a timm ResNet-18 trunk (stride 32, 512 channels) and becomes K tokens of
+Each view goes through a timm ResNet-18 trunk (stride 32, 512 channels; see ``stages``) and becomes K tokens of
 width ``out_dim``, plus a learned embedding of its view id:
 
 - ``spatial="avg"``: global average pool, one token a view (Diffusion Policy's ResNet features);
@@ -8,6 +8,11 @@ width ``out_dim``, plus a learned embedding of its view id:
   robomimic / Diffusion Policy's hybrid encoder), one token a view;
 - ``spatial="tokens"``: every cell of the feature map is a token, with fixed 2D sin-cos positions,
   ``(H/32) * (W/32)`` tokens a view (ACT's backbone features).
+
+``stages`` keeps only the first residual stages of the trunk (4, the default, is the whole
+ResNet-18). At the CPU size's 64 px frames the full trunk ends on a 2 x 2 map, where keypoints and
+tokens carry almost no position; ``stages=2`` ends at stride 8 (an 8 x 8 map of 128 channels) for
+about a third of the compute.
 
 BatchNorm is replaced by GroupNorm (``num_channels / 16`` groups, as Diffusion Policy): batch
 statistics do not survive the EMA of the weights used for evaluation, nor batches of one at inference.
@@ -27,8 +32,9 @@ from maeselect.models.pos_embed import sincos_2d
 SPATIAL = ("avg", "softmax", "tokens")
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
-TRUNK_CHANNELS = 512
-TRUNK_STRIDE = 32
+STAGE_CHANNELS = (64, 128, 256, 512)
+"""Output channels of resnet18's residual stages layer1..layer4."""
+STAGE_STRIDES = (4, 8, 16, 32)
 
 
 def replace_batchnorm(module: nn.Module) -> nn.Module:
@@ -111,6 +117,7 @@ class ResNetEncoder(nn.Module):
             (the whole feature map).
         num_keypoints: heat maps of ``spatial="softmax"``.
         share_backbone: one trunk for all views (True) or one per view.
+        stages: residual stages of ResNet-18 kept, 1-4 (4: all; see the module docstring).
     """
 
     def __init__(
@@ -123,8 +130,11 @@ class ResNetEncoder(nn.Module):
         spatial: str = "avg",
         num_keypoints: int = 32,
         share_backbone: bool = True,
+        stages: int = 4,
     ):
         super().__init__()
+        if stages not in (1, 2, 3, 4):
+            raise ValueError(f"ResNetEncoder: stages must be 1, 2, 3 or 4 (residual stages kept); got {stages}")
         if spatial not in SPATIAL:
             raise ValueError(f"ResNetEncoder: spatial={spatial!r} is not one of {SPATIAL}")
         if spatial == "tokens" and out_dim % 4:
@@ -135,19 +145,23 @@ class ResNetEncoder(nn.Module):
         self.out_dim = out_dim
         self.spatial = spatial
         self.share_backbone = share_backbone
+        self.stride = STAGE_STRIDES[stages - 1]
+        channels = STAGE_CHANNELS[stages - 1]
 
         def trunk() -> nn.Module:
             net = resnet18_trunk(pretrained, weights)
+            for k in range(stages + 1, 5):  # the dropped stages' weights (pretrained or not) go too
+                setattr(net, f"layer{k}", nn.Identity())
             return replace_batchnorm(net) if group_norm else net
 
         self.trunks = nn.ModuleList([trunk() for _ in range(1 if share_backbone else num_views)])
         if spatial == "avg":
-            self.project = nn.Linear(TRUNK_CHANNELS, out_dim)
+            self.project = nn.Linear(channels, out_dim)
         elif spatial == "softmax":
-            self.keypoints = SpatialSoftmax(TRUNK_CHANNELS, num_keypoints)
+            self.keypoints = SpatialSoftmax(channels, num_keypoints)
             self.project = nn.Linear(2 * num_keypoints, out_dim)
         else:
-            self.project = nn.Conv2d(TRUNK_CHANNELS, out_dim, kernel_size=1)
+            self.project = nn.Conv2d(channels, out_dim, kernel_size=1)
         self.view_embed = nn.Embedding(num_views, out_dim)
         nn.init.normal_(self.view_embed.weight, std=0.02)
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
@@ -158,10 +172,10 @@ class ResNetEncoder(nn.Module):
         if self.spatial != "tokens":
             return 1
         width = height if width is None else width
-        return -(-height // TRUNK_STRIDE) * -(-width // TRUNK_STRIDE)
+        return -(-height // self.stride) * -(-width // self.stride)
 
     def _features(self, images: torch.Tensor, view_ids: torch.Tensor) -> torch.Tensor:
-        """Trunk features (M, 512, h, w) of ``images`` (M, 3, H, W) taken by cameras ``view_ids`` (M,)."""
+        """Trunk features (M, C, h, w) of ``images`` (M, 3, H, W) taken by cameras ``view_ids`` (M,)."""
         if self.share_backbone:
             return self.trunks[0](images)
         out = None
@@ -193,7 +207,7 @@ class ResNetEncoder(nn.Module):
             )
         images = (views.reshape(b * n, 3, h, w) - self.mean) / self.std
         ids = view_ids.reshape(b * n)
-        feats = self._features(images, ids)  # (B*n, 512, h', w')
+        feats = self._features(images, ids)  # (B*n, C, H / stride, W / stride)
         if self.spatial == "avg":
             tokens = self.project(feats.mean(dim=(2, 3)))[:, None]
         elif self.spatial == "softmax":

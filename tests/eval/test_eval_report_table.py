@@ -44,6 +44,18 @@ def test_stage_fractions_and_view_counts():
     counts = view_counts([[["top"], ["left"]], [["left"], ["left"], ["top"]]], ["top", "left"])
     assert counts["overall"] == {"top": 2, "left": 3}
     assert counts["per_chunk"] == [{"top": 1, "left": 1}, {"top": 0, "left": 2}, {"top": 1, "left": 0}]
+    assert "per_stage" not in counts  # records written before chunk_stages existed
+    staged = view_counts(
+        [[["top"], ["left"]], [["left"], ["left"], ["top"]]],
+        ["top", "left"],
+        [[0, 2], [0, 1, 1]],
+        ("reached", "grasped"),
+    )
+    assert staged["per_stage"] == {
+        "start": {"top": 1, "left": 1},
+        "reached": {"top": 1, "left": 1},
+        "grasped": {"top": 0, "left": 1},
+    }
 
 
 def write_report(path, task, method, views, mode, k, n, cameras):

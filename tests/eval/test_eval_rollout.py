@@ -20,6 +20,7 @@ EPISODE_FIELDS = {
     "steps",
     "views",
     "chunk_starts",
+    "chunk_stages",
     "renders",
     "video_renders",
     "reason",
@@ -162,6 +163,13 @@ def test_eval_json_has_every_field(tiny, tmp_path):
     assert set(on_disk["timing"]) == {"physics_s", "rendering_s", "policy_s", "video_s"}
     assert len(on_disk["view_counts"]["per_chunk"]) == 3
     assert sum(on_disk["view_counts"]["per_chunk"][0].values()) == 3  # one camera per episode at chunk 0
+    # Each chunk is filed under the phase it started in; the first always under "start".
+    per_stage = on_disk["view_counts"]["per_stage"]
+    assert list(per_stage)[0] == "start" and len(per_stage) == 1 + on_disk["max_reward"]
+    assert sum(map(sum, (d.values() for d in per_stage.values()))) == 9
+    for ep in on_disk["episodes"]:
+        assert ep["chunk_stages"][0] == 0 and ep["chunk_stages"] == sorted(ep["chunk_stages"])
+        assert max(ep["chunk_stages"]) <= ep["max_reward"]
     assert (tmp_path / "views.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary files left
 

@@ -195,3 +195,22 @@ def test_ema_state_dict_round_trip_and_owner_checkpoint():
     assert all(not n.startswith("ema.") for n, _ in owner.named_parameters())
     with pytest.raises(ValueError, match="differ"):
         ema.update(nn.Linear(3, 4))
+
+
+@pytest.mark.parametrize("stages, stride", [(2, 8), (3, 16)])
+def test_truncated_trunk_keeps_position_at_small_sizes(stages, stride):
+    torch.manual_seed(0)
+    enc = ResNetEncoder(num_views=2, out_dim=16, spatial="tokens", stages=stages)
+    full = ResNetEncoder(num_views=2, out_dim=16, spatial="tokens")
+    x = views(n=1)
+    ids = torch.tensor([[0], [1]])
+    assert enc(x, ids).shape == (2, (H // stride) ** 2, 16) == (2, enc.tokens_per_view(H), 16)
+    # The dropped stages hold no parameters (they are gone, not just unused).
+    assert sum(p.numel() for p in enc.parameters()) < sum(p.numel() for p in full.parameters()) / 2
+    assert all(not hasattr(t, "layer4") or isinstance(t.layer4, nn.Identity) for t in enc.trunks)
+    # Keypoints of a truncated trunk still learn end to end.
+    kp = ResNetEncoder(num_views=2, out_dim=16, spatial="softmax", num_keypoints=4, stages=stages)
+    kp(x, ids).sum().backward()
+    assert kp.trunks[0].conv1.weight.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="stages must be 1, 2, 3 or 4"):
+        ResNetEncoder(stages=5)

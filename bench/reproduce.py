@@ -1,0 +1,476 @@
+"""CPU-scale reproduction of the paper's comparison (Tables 1-3), written to BENCHMARKS.md.
+
+For one task it runs every row of a table on the same data and budget, then evaluates each on the
+same fixed seeds:
+
+- ``table1``: Diffusion Policy and MAE-Diffusion on each of the task's two cameras and on both,
+  and MAE-Select (trained on both, one camera a chunk at test time);
+- ``table2``: the same with the ACT decoder (ACT, MAE-ACT, MAE-Select with ACT);
+- ``table3``: MAE-Encoder (the MV-MAE encoder's features only) on each camera and both; its
+  MAE-Diffusion rows are those of ``table1`` (the same run, trained once);
+- ``anticollapse``: MAE-Select with each of the selector's anti-collapse options, labelled apart.
+
+Every row is a configuration of the same experiment configs (``configs/<task>_<method>.yaml``) plus
+``configs/cpu.yaml`` plus this benchmark's fixed CPU size (``bench/repro_cpu.yaml``: image size,
+chunk, batch, epochs; chosen on the baselines before MAE-Select ran, see BENCHMARKS.md). MV-MAE
+rows load one MV-MAE pretrained on the same demonstrations (stage 0, ``configs/mae/<task>.yaml``
+plus ``configs/mae/cpu.yaml`` plus the pretraining part of the same file).
+
+Results go to ``bench/results/repro_<task>.json`` after every row (atomically), so an interrupted
+run resumes where it stopped; a row whose settings changed is run again. ``BENCHMARKS.md`` is
+rebuilt from every ``repro_*.json`` at the end (or alone with ``--report``).
+
+    .venv/bin/python bench/reproduce.py --task box_in_cabinet --tables table1      # ~1.5 h, 2 cores
+    .venv/bin/python bench/reproduce.py --task phone_on_base --tables table2
+    .venv/bin/python bench/reproduce.py --report                                   # BENCHMARKS.md only
+
+Training runs go to ``repro/`` (ignored by git): ``repro/<task>/runs/<row>``, evaluations to
+``repro/<task>/eval/<row>`` (eval.json, episodes.jsonl, views.png), logs next to them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import platform
+import shlex
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "bench" / "results"
+SIZE_FILE = ROOT / "bench" / "repro_cpu.yaml"
+TABLES = ("table1", "table2", "table3", "anticollapse")
+
+
+@dataclass(frozen=True)
+class Row:
+    """One trained-and-evaluated configuration: a cell of a paper table."""
+
+    key: str
+    """Unique within a task (``dp_top``); the run's folder name."""
+    table: str
+    method: str
+    """The config suffix: ``configs/<task>_<method>.yaml``."""
+    label: str
+    """The table's row label (``Diffusion Policy``)."""
+    views: tuple[str, ...] | None
+    """Fixed cameras (train and test); None: MAE-Select's choice among all of the task's cameras."""
+    args: tuple[str, ...] = ()
+    """Extra ``cli.py fit`` arguments of this row (a decoder config, an anti-collapse option)."""
+    column: str = ""
+    """The table column (``top``, ``both``, ``select``)."""
+
+
+@dataclass
+class Plan:
+    task: str
+    cameras: list[str]
+    rows: list[Row] = field(default_factory=list)
+
+
+def task_cameras(task: str) -> list[str]:
+    """The policy cameras of ``task``, from its MAE-Select config (the two of Table 1)."""
+    path = ROOT / "configs" / f"{task}_mae_select.yaml"
+    if not path.exists():
+        have = sorted(p.name[: -len("_mae_select.yaml")] for p in (ROOT / "configs").glob("*_mae_select.yaml"))
+        raise SystemExit(f"reproduce: no config {path.name} for task {task!r}; tasks: {', '.join(have)}")
+    return list(yaml.safe_load(path.read_text())["data"]["init_args"]["cameras"])
+
+
+def fixed_rows(table: str, method: str, label: str, cameras: list[str], args=()) -> list[Row]:
+    rows = [Row(f"{method}_{c}", table, method, label, (c,), tuple(args), c) for c in cameras]
+    rows.append(Row(f"{method}_both", table, method, label, tuple(cameras), tuple(args), "both"))
+    return rows
+
+
+def plan(task: str, tables: list[str]) -> Plan:
+    cams = task_cameras(task)
+    p = Plan(task, cams)
+    act = ("--config", "configs/decoders/act.yaml")
+    for table in tables:
+        if table == "table1":
+            p.rows += fixed_rows(table, "dp", "Diffusion Policy", cams)
+            p.rows += fixed_rows(table, "mae_diffusion", "MAE-Diffusion", cams)
+            p.rows.append(Row("mae_select", table, "mae_select", "MAE-Select", None, (), "select"))
+        elif table == "table2":
+            p.rows += fixed_rows(table, "act", "ACT", cams)
+            p.rows += fixed_rows(table, "mae_act", "MAE-ACT", cams)
+            p.rows.append(Row("mae_select_act", table, "mae_select", "MAE-Select (ACT)", None, act, "select"))
+        elif table == "table3":
+            p.rows += fixed_rows(table, "mae_encoder", "MAE-Encoder", cams)
+            p.rows += fixed_rows("table1", "mae_diffusion", "MAE-Diffusion", cams)
+        elif table == "anticollapse":
+            m = "--model.init_args."
+            for key, label, opt in (
+                ("mae_select_gumbel", "MAE-Select + Gumbel noise", (f"{m}gumbel=true",)),
+                ("mae_select_eps", "MAE-Select + epsilon-random view (0.1)", (f"{m}epsilon=0.1",)),
+                ("mae_select_entropy", "MAE-Select + usage-entropy bonus (0.1)", (f"{m}entropy_weight=0.1",)),
+                ("mae_select_balance", "MAE-Select + load-balance loss (0.1)", (f"{m}balance_weight=0.1",)),
+            ):
+                p.rows.append(Row(key, table, "mae_select", label, None, opt, "select"))
+        else:
+            raise SystemExit(f"reproduce: unknown table {table!r}; choose from {', '.join(TABLES)}")
+    seen: dict[str, Row] = {}
+    for r in p.rows:
+        seen.setdefault(r.key, r)
+    p.rows = list(seen.values())
+    return p
+
+
+def uses_mae(row: Row) -> bool:
+    return row.method.startswith("mae")
+
+
+# --------------------------------------------------------------------------------------------- runs
+
+
+def size() -> dict:
+    """The fixed CPU size (bench/repro_cpu.yaml): ``policy`` and ``mae`` overlays, ``eval``."""
+    return yaml.safe_load(SIZE_FILE.read_text())
+
+
+def digest(obj) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()[:12]
+
+
+def commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "maeselect", "configs", "bench"],
+                               cwd=ROOT, capture_output=True, text=True).stdout.strip()
+        return out.stdout.strip() + ("+dirty" if dirty else "")
+    except OSError:
+        return "unknown"
+
+
+def child_env(threads: int) -> dict:
+    env = dict(os.environ)
+    env.update(OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads), WANDB_MODE="offline",
+               PYTHONWARNINGS="ignore")
+    return env
+
+
+def run_logged(cmd: list[str], log: Path, cwd: Path, threads: int) -> float:
+    """Run ``cmd`` in ``cwd`` with its output in ``log``; returns the wall time. Raises on failure."""
+    log.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    with open(log, "w") as f:
+        f.write("$ " + shlex.join(cmd) + "\n")
+        f.flush()
+        code = subprocess.run(cmd, cwd=cwd, stdout=f, stderr=subprocess.STDOUT, env=child_env(threads)).returncode
+    if code:
+        tail = log.read_text().splitlines()[-15:]
+        raise RuntimeError(f"{shlex.join(cmd[:4])} ... failed ({code}); log {log}:\n" + "\n".join(tail))
+    return time.perf_counter() - t0
+
+
+def overlay_file(work: Path, name: str, content: dict) -> Path:
+    path = work / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(content, sort_keys=False))
+    return path
+
+
+def collect(task: str, work: Path, s: dict, threads: int) -> dict:
+    data = work / "data"
+    t = run_logged(
+        [sys.executable, str(ROOT / "cli.py"), "collect", "--task", task, "--episodes", str(s["episodes"]),
+         "--out", str(data), "--image-size", str(s["collect_image_size"]), "--workers", str(s["jobs"]),
+         "--no-progress"],
+        work / "logs" / "collect.txt", work, threads,
+    )
+    return {"data_dir": str(data), "collect_wall_s": round(t, 1)}
+
+
+def pretrain(task: str, work: Path, s: dict, threads: int) -> dict:
+    """Stage 0 on the same demonstrations: the MV-MAE every MAE row loads."""
+    ckpt = work / "runs" / "mae" / task / "last.ckpt"  # the config's dirpath, relative to ``work``
+    record = work / "logs" / "mae.json"
+    want = digest(s["mae"])
+    if record.exists() and json.loads(record.read_text()).get("settings") == want and ckpt.exists():
+        return json.loads(record.read_text())
+    overlay = overlay_file(work, "mae_size", s["mae"])
+    if ckpt.parent.exists():  # a stale or half-finished stage 0: Lightning would version its files
+        import shutil
+
+        shutil.rmtree(ckpt.parent)
+    t = run_logged(
+        [sys.executable, str(ROOT / "cli.py"), "fit",
+         "--config", str(ROOT / "configs" / "mae" / f"{task}.yaml"),
+         "--config", str(ROOT / "configs" / "mae" / "cpu.yaml"),
+         "--config", str(overlay),
+         f"--data.init_args.data_dir={work / 'data'}",
+         f"--data.init_args.episodes={s['episodes']}",
+         *csv_logger(work / "runs" / "mae_logs")],
+        work / "logs" / "mae.txt", work, threads,
+    )
+    out = {"settings": want, "ckpt": str(ckpt), "train_wall_s": round(t, 1)}
+    record.write_text(json.dumps(out))
+    return out
+
+
+def csv_logger(folder: Path) -> list[str]:
+    """Loss curves as CSV next to the run (no W&B process per row; LearningRateMonitor needs a logger)."""
+    return ["--trainer.logger=lightning.pytorch.loggers.CSVLogger", f"--trainer.logger.save_dir={folder}",
+            "--trainer.enable_progress_bar=false", f"--trainer.default_root_dir={folder}"]
+
+
+def fit_args(task: str, row: Row, work: Path, s: dict, mae_ckpt: str | None) -> list[str]:
+    overlay = overlay_file(work, "policy_size", s["policy"])
+    args = [sys.executable, str(ROOT / "cli.py"), "fit",
+            "--config", str(ROOT / "configs" / f"{task}_{row.method}.yaml"),
+            "--config", str(ROOT / "configs" / "cpu.yaml")]
+    extra = list(row.args)
+    while extra[:1] == ["--config"]:  # decoder configs go before the size overlay, as the README says
+        args += ["--config", str(ROOT / extra[1])]
+        extra = extra[2:]
+    args += ["--config", str(overlay),
+             f"--data.init_args.data_dir={work / 'data'}",
+             f"--data.init_args.episodes={s['episodes']}",
+             *csv_logger(work / "runs" / row.key)]
+    if row.views is not None:
+        args.append(f"--model.init_args.views=[{','.join(row.views)}]")
+    if uses_mae(row):
+        args.append(f"--model.init_args.mae_ckpt={mae_ckpt}")
+    if row.method == "mae_select" and s.get("selector"):
+        args += [f"--model.init_args.selector.init_args.{k}={v}" for k, v in s["selector"].items()]
+    return args + extra
+
+
+def steps_of(ckpt: Path) -> int:
+    """Optimiser steps the run took (from its last checkpoint)."""
+    import torch
+
+    return int(torch.load(ckpt, map_location="cpu", weights_only=False).get("global_step", 0))
+
+
+def run_row(task: str, row: Row, work: Path, s: dict, mae: dict | None, threads: int) -> dict:
+    run_dir = work / "runs" / row.key
+    if run_dir.exists():  # an interrupted row starts over: its settings are the same, its state is not
+        import shutil
+
+        shutil.rmtree(run_dir)
+    cmd = fit_args(task, row, work, s, mae["ckpt"] if mae else None)
+    train_s = run_logged(cmd, work / "logs" / f"{row.key}.fit.txt", work, threads)
+    found = sorted(run_dir.rglob("last.ckpt"))
+    if len(found) != 1:
+        raise RuntimeError(f"{row.key}: expected one last.ckpt under {run_dir}, found {found}")
+    ckpt = found[0]
+    steps, epochs = steps_of(ckpt), s["policy"]["trainer"]["max_epochs"]
+    out = work / "eval" / row.key
+    ev = s["eval"]
+    eval_s = run_logged(
+        [sys.executable, str(ROOT / "cli.py"), "eval", "--ckpt_path", str(ckpt), "--episodes", str(ev["episodes"]),
+         "--seed", str(ev["seed"]), "--out", str(out), "--no-progress", "--fresh"],
+        work / "logs" / f"{row.key}.eval.txt", work, threads,
+    )
+    report = json.loads((out / "eval.json").read_text())
+    vc = report["view_counts"]
+    return {
+        "table": row.table, "label": row.label, "column": row.column, "method": row.method,
+        "views": list(row.views) if row.views else "select", "extra_args": list(row.args),
+        "successes": report["successes"], "n_episodes": report["n_episodes"],
+        "success_rate": report["success_rate"], "ci95": report["ci95"],
+        "stage_fractions": report["stage_fractions"],
+        "view_counts": {"overall": vc["overall"], "per_stage": vc.get("per_stage")},
+        "train_wall_s": round(train_s, 1), "eval_wall_s": round(eval_s, 1),
+        "steps": steps, "epochs": epochs, "threads": threads,
+        "eval_seeds": [ev["seed"], ev["seed"] + ev["episodes"] - 1],
+        "command": shlex.join(["python", *[a.replace(str(ROOT) + "/", "") for a in cmd[1:]]]),
+        "commit": commit(),
+        "finished": time.strftime("%Y-%m-%d %H:%M:%S"),
+    }
+
+
+# ------------------------------------------------------------------------------------------ results
+
+
+def atomic_json(path: Path, obj) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=1))
+    os.replace(tmp, path)
+
+
+def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | None, fresh: bool) -> Path:
+    s = size()
+    p = plan(task, tables)
+    rows = [r for r in p.rows if not only or r.key in only]
+    if only and len(rows) != len(only):
+        unknown = sorted(set(only) - {r.key for r in p.rows})
+        raise SystemExit(f"reproduce: unknown --rows {unknown}; rows of {tables}: {[r.key for r in p.rows]}")
+    work = work_root / task
+    work.mkdir(parents=True, exist_ok=True)
+    path = RESULTS / f"repro_{task}.json"
+    results = json.loads(path.read_text()) if path.exists() and not fresh else {}
+    results.update(task=task, cameras=p.cameras, size=s, size_file=SIZE_FILE.name,
+                   host=f"{platform.node()} ({os.cpu_count()} cores)")
+    results.setdefault("rows", {})
+    results["settings"] = settings = digest({k: s[k] for k in ("policy", "mae", "eval", "episodes", "selector")})
+    todo = [r for r in rows if results["rows"].get(r.key, {}).get("settings") != settings]
+    jobs, threads = s["jobs"], max(1, (os.cpu_count() or 1) // s["jobs"])
+    print(f"{task}: {len(rows) - len(todo)} of {len(rows)} rows done; {len(todo)} to run, {jobs} at a time "
+          f"({threads} thread(s) each); work in {work}", flush=True)
+    if todo:
+        results["collect"] = collect(task, work, s, threads * jobs)
+        if any(uses_mae(r) for r in todo):
+            results["mae"] = pretrain(task, work, s, threads * jobs)
+        atomic_json(path, results)
+    t_start = time.perf_counter()
+
+    def one(r: Row) -> None:
+        t0 = time.perf_counter()
+        print(f"  start {r.key}", flush=True)
+        res = run_row(task, r, work, s, results.get("mae"), threads)
+        res["settings"] = settings
+        results["rows"][r.key] = res
+        atomic_json(path, results)
+        done = sum(results["rows"].get(x.key, {}).get("settings") == settings for x in todo)
+        left = (time.perf_counter() - t_start) / done * (len(todo) - done) / 1
+        print(f"  done  {r.key}: {res['successes']}/{res['n_episodes']} in {time.perf_counter() - t0:.0f} s "
+              f"({done}/{len(todo)}; about {left / 60:.0f} min left)", flush=True)
+
+    with ThreadPoolExecutor(jobs) as pool:
+        for f in [pool.submit(one, r) for r in todo]:
+            f.result()
+    return path
+
+
+# --------------------------------------------------------------------------------------- BENCHMARKS
+
+
+def pct(r: dict) -> str:
+    lo, hi = r["ci95"]
+    return f"{r['success_rate']:.0%} [{lo:.0%}, {hi:.0%}] ({r['successes']}/{r['n_episodes']})"
+
+
+def current(d: dict) -> dict:
+    """The rows of one results file run with its latest settings (older ones are not compared)."""
+    return {k: r for k, r in d["rows"].items() if r.get("settings") == d.get("settings")}
+
+
+def table_md(table: str, results: list[dict]) -> list[str]:
+    """A paper-style table: one row label, one column per (task, view)."""
+    results = [{**d, "rows": current(d)} for d in results]
+    cols = []
+    for d in results:
+        rows = [r for r in d["rows"].values() if r["table"] == table or (table == "table3" and
+                r["label"] == "MAE-Diffusion" and any(x["table"] == "table3" for x in d["rows"].values()))]
+        if not rows:
+            continue
+        for c in [*d["cameras"], "both", "select"]:
+            if any(r["column"] == c for r in rows):
+                cols.append((d["task"], c))
+    if not cols:
+        return []
+    labels = []
+    for d in results:
+        for r in d["rows"].values():
+            if (r["table"] == table or (table == "table3" and r["label"] == "MAE-Diffusion")) and (
+                r["label"] not in labels
+            ):
+                labels.append(r["label"])
+    lines = ["| method | " + " | ".join(f"{t} {c}" for t, c in cols) + " |", "|---" * (len(cols) + 1) + "|"]
+    by = {(d["task"], r["label"], r["column"]): r for d in results for r in d["rows"].values()}
+    for label in labels:
+        cells = [pct(by[(t, label, c)]) if (t, label, c) in by else "" for t, c in cols]
+        if any(cells):
+            lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def benchmarks_md() -> str:
+    results = [json.loads(p.read_text()) for p in sorted(RESULTS.glob("repro_*.json"))]
+    results = [d for d in results if d.get("rows")]
+    out = [
+        "# BENCHMARKS: the paper's comparison at CPU scale",
+        "",
+        "Generated by `bench/reproduce.py` from `bench/results/repro_*.json` (do not edit by hand:",
+        "`.venv/bin/python bench/reproduce.py --report` rebuilds it). Success rates over the same 50",
+        "fixed evaluation seeds for every row, with 95% Wilson intervals and the successes; every row of",
+        "a task is trained on the same demonstrations for the same number of epochs.",
+        "",
+    ]
+    intro = ROOT / "bench" / "BENCHMARKS_intro.md"
+    if intro.exists():
+        out += [intro.read_text().rstrip(), ""]
+    titles = {
+        "table1": "Table 1: Diffusion Policy, MAE-Diffusion and MAE-Select",
+        "table2": "Table 2: the ACT decoder",
+        "table3": "Table 3: MAE-Encoder against MAE-Diffusion",
+        "anticollapse": "MAE-Select's anti-collapse options (item 3 of issue 7)",
+    }
+    for table, title in titles.items():
+        lines = table_md(table, results)
+        if lines:
+            out += [f"## {title}", "", *lines, ""]
+    for d in results:
+        out += [f"## {d['task']}: runs", "",
+                f"Demonstrations: {d['size']['episodes']}, collected at {d['size']['collect_image_size']} px "
+                f"({d.get('collect', {}).get('collect_wall_s', '?')} s). Host: {d['host']}.",
+                ""]
+        if d.get("mae"):
+            out += [f"MV-MAE pretraining (stage 0, shared by every MAE row): {d['mae']['train_wall_s'] / 60:.1f} min.",
+                    ""]
+        out += ["| row | success | reached stages | train min | steps (epochs) | eval s | threads | commit |",
+                "|---|---|---|---|---|---|---|---|"]
+        for key, r in d["rows"].items():
+            stages = ", ".join(f"{k} {v:.0%}" for k, v in r["stage_fractions"].items())
+            if r.get("settings") != d.get("settings"):
+                stages += " (other settings: not in the tables above)"
+            out.append(f"| `{key}` | {pct(r)} | {stages} | {r['train_wall_s'] / 60:.1f} | {r['steps']} ({r['epochs']}) "
+                       f"| {r['eval_wall_s']:.0f} | {r['threads']} | {r['commit']} |")
+        sel = [(k, r) for k, r in d["rows"].items() if r["views"] == "select"]
+        for key, r in sel:
+            ps = r["view_counts"].get("per_stage") or {}
+            if ps:
+                cams = list(r["view_counts"]["overall"])
+                out += ["", f"`{key}`: views chosen per task phase (chunks that started in it, over all episodes):",
+                        "", "| phase | " + " | ".join(cams) + " |", "|---" * (len(cams) + 1) + "|"]
+                for phase, counts in ps.items():
+                    if sum(counts.values()):
+                        out.append(f"| {phase} | " + " | ".join(str(counts[c]) for c in cams) + " |")
+        out += ["", "Commands (from the work folder `repro/<task>`; the evaluation is "
+                f"`python cli.py eval --ckpt_path repro/{d['task']}/runs/<row>/checkpoints/last.ckpt "
+                f"--episodes 50 --seed {d['size']['eval']['seed']}`):", ""]
+        for key, r in d["rows"].items():
+            out.append(f"- `{key}`: `{r['command']}`")
+        out.append("")
+    return "\n".join(out) + "\n"
+
+
+def write_benchmarks(path: Path) -> Path:
+    tmp = path.with_name(".BENCHMARKS.md.tmp")
+    tmp.write_text(benchmarks_md())
+    os.replace(tmp, path)
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--task", help="the task (configs/<task>_mae_select.yaml must exist)")
+    ap.add_argument("--tables", default="table1", help=f"comma-separated: {', '.join(TABLES)}")
+    ap.add_argument("--rows", help="only these row keys (comma-separated), e.g. dp_top,dp_left")
+    ap.add_argument("--work", default=str(ROOT / "repro"), help="folder of data, runs and evaluations")
+    ap.add_argument("--fresh", action="store_true", help="forget this task's earlier results")
+    ap.add_argument("--report", action="store_true", help="only rebuild BENCHMARKS.md")
+    ap.add_argument("--benchmarks", default=str(ROOT / "BENCHMARKS.md"), help="the Markdown file written")
+    a = ap.parse_args(argv)
+    if not a.report:
+        if not a.task:
+            ap.error("--task is required (or --report)")
+        path = reproduce(a.task, a.tables.split(","), Path(a.work), a.rows.split(",") if a.rows else None, a.fresh)
+        print(f"results: {path}")
+    print(f"wrote {write_benchmarks(Path(a.benchmarks))}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,108 @@
+"""bench/reproduce.py end to end at a toy size: real collection, MV-MAE pretraining, Lightning fits,
+closed-loop evaluation, the results JSON, resumption and BENCHMARKS.md."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "bench"))
+
+import reproduce  # noqa: E402
+
+TOY = {
+    "episodes": 2,
+    "collect_image_size": 40,
+    "jobs": 2,
+    "policy": {
+        "trainer": {"max_epochs": 2, "limit_train_batches": 2, "limit_val_batches": 1},
+        "model": {"init_args": {"resnet": {"out_dim": 16, "spatial": "softmax", "num_keypoints": 4, "stages": 2}}},
+        "data": {"init_args": {"image_size": 40, "crop_size": 32, "chunk_size": 20, "batch_size": 4}},
+    },
+    "mae": {
+        "trainer": {"max_epochs": 1, "limit_train_batches": 2, "limit_val_batches": 1},
+        "model": {"init_args": {"mae": {"init_args": {"image_size": 32}}}},
+        "data": {"init_args": {"image_size": 40, "crop_size": 32, "batch_size": 4}},
+    },
+    "selector": {"hidden": 16, "heads": 2, "depth": 1},
+    "eval": {"episodes": 2, "seed": 100000},
+}
+
+
+@pytest.fixture
+def toy(tmp_path, monkeypatch):
+    size = tmp_path / "size.yaml"
+    size.write_text(yaml.safe_dump(TOY))
+    results = tmp_path / "results"
+    results.mkdir()
+    monkeypatch.setattr(reproduce, "SIZE_FILE", size)
+    monkeypatch.setattr(reproduce, "RESULTS", results)
+    return tmp_path
+
+
+def run(toy: Path, *args: str) -> dict:
+    assert reproduce.main(["--work", str(toy / "work"), "--benchmarks", str(toy / "B.md"), *args]) == 0
+    return json.loads((toy / "results" / "repro_pick_up_cup.json").read_text())
+
+
+def test_rows_train_evaluate_resume_and_report(toy):
+    res = run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")
+    rows = res["rows"]
+    assert set(rows) == {"dp_front", "mae_select"} and res["cameras"] == ["front", "wrist"]
+    for key, r in rows.items():
+        assert r["n_episodes"] == 2 and 0 <= r["successes"] <= 2
+        lo, hi = r["ci95"]
+        assert 0 <= lo <= r["success_rate"] <= hi <= 1
+        assert r["steps"] == 4 and r["epochs"] == 2  # 2 epochs of 2 batches: the whole budget ran
+        assert r["train_wall_s"] > 0 and r["eval_wall_s"] > 0 and r["command"].startswith("python cli.py fit")
+        assert (toy / "work" / "pick_up_cup" / "eval" / key / "eval.json").exists()
+    assert rows["dp_front"]["views"] == ["front"] and "views=[front]" in rows["dp_front"]["command"]
+    # MAE rows load the stage-0 MV-MAE trained on the same demonstrations.
+    assert "mae_ckpt=" in rows["mae_select"]["command"] and Path(res["mae"]["ckpt"]).exists()
+    # MAE-Select chose one camera a chunk; its choices are filed by task phase (8 chunks x 2 episodes).
+    sel = rows["mae_select"]
+    assert sel["views"] == "select" and sum(sel["view_counts"]["overall"].values()) == 16
+    assert sum(sum(c.values()) for c in sel["view_counts"]["per_stage"].values()) == 16
+
+    md = (toy / "B.md").read_text()
+    assert "## Table 1" in md and "| Diffusion Policy |" in md and "| MAE-Select |" in md
+    assert f"pick_up_cup front" in md and "views chosen per task phase" in md
+
+    # Resume: finished rows with the same settings are not run again.
+    again = run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")
+    assert again["rows"] == rows
+
+    # A changed size reruns the rows it touches.
+    TOY2 = json.loads(json.dumps(TOY))
+    TOY2["eval"]["episodes"] = 3
+    reproduce.SIZE_FILE.write_text(yaml.safe_dump(TOY2))
+    third = run(toy, "--task", "pick_up_cup", "--rows", "dp_front")
+    assert third["rows"]["dp_front"]["n_episodes"] == 3
+    assert third["rows"]["mae_select"]["settings"] != third["rows"]["dp_front"]["settings"]
+    assert "other settings" in (toy / "B.md").read_text()  # a stale row is flagged, not mixed in
+
+
+def test_bad_task_and_rows_name_the_choices(toy):
+    with pytest.raises(SystemExit, match="tasks: .*box_in_bin"):
+        reproduce.main(["--task", "box_in_nowhere", "--work", str(toy / "w")])
+    with pytest.raises(SystemExit, match="unknown --rows .*dp_top"):
+        reproduce.main(["--task", "box_in_bin", "--rows", "dp_up", "--work", str(toy / "w")])
+    with pytest.raises(SystemExit, match="unknown table 'table9'.*table1"):
+        reproduce.main(["--task", "box_in_bin", "--tables", "table9", "--work", str(toy / "w")])
+
+
+def test_plan_matches_the_paper_tables():
+    p = reproduce.plan("box_in_cabinet", ["table1", "table3"])
+    keys = [r.key for r in p.rows]
+    assert keys[:7] == ["dp_top", "dp_left", "dp_both", "mae_diffusion_top", "mae_diffusion_left",
+                        "mae_diffusion_both", "mae_select"]
+    # Table 3 reuses Table 1's MAE-Diffusion runs instead of training them twice.
+    assert keys[7:] == ["mae_encoder_top", "mae_encoder_left", "mae_encoder_both"]
+    act = reproduce.plan("phone_on_base", ["table2"]).rows
+    assert [r.column for r in act] == ["front", "wrist", "both"] * 2 + ["select"]
+    assert act[-1].args == ("--config", "configs/decoders/act.yaml")
