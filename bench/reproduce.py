@@ -81,7 +81,9 @@ def task_cameras(task: str) -> list[str]:
     """The policy cameras of ``task``, from its MAE-Select config (the two of Table 1)."""
     path = ROOT / "configs" / f"{task}_mae_select.yaml"
     if not path.exists():
-        have = sorted(p.name[: -len("_mae_select.yaml")] for p in (ROOT / "configs").glob("*_mae_select.yaml"))
+        have = sorted(
+            p.name[: -len("_mae_select.yaml")] for p in (ROOT / "configs").glob("*_mae_select.yaml")
+        )
         raise SystemExit(f"reproduce: no config {path.name} for task {task!r}; tasks: {', '.join(have)}")
     return list(yaml.safe_load(path.read_text())["data"]["init_args"]["cameras"])
 
@@ -144,9 +146,15 @@ def digest(obj) -> str:
 
 def commit() -> str:
     try:
-        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", "maeselect", "configs", "bench"],
-                               cwd=ROOT, capture_output=True, text=True).stdout.strip()
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
+        )
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--", "maeselect", "configs", "bench"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+        ).stdout.strip()
         return out.stdout.strip() + ("+dirty" if dirty else "")
     except OSError:
         return "unknown"
@@ -154,8 +162,12 @@ def commit() -> str:
 
 def child_env(threads: int) -> dict:
     env = dict(os.environ)
-    env.update(OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads), WANDB_MODE="offline",
-               PYTHONWARNINGS="ignore")
+    env.update(
+        OMP_NUM_THREADS=str(threads),
+        MKL_NUM_THREADS=str(threads),
+        WANDB_MODE="offline",
+        PYTHONWARNINGS="ignore",
+    )
     return env
 
 
@@ -166,7 +178,9 @@ def run_logged(cmd: list[str], log: Path, cwd: Path, threads: int) -> float:
     with open(log, "w") as f:
         f.write("$ " + shlex.join(cmd) + "\n")
         f.flush()
-        code = subprocess.run(cmd, cwd=cwd, stdout=f, stderr=subprocess.STDOUT, env=child_env(threads)).returncode
+        code = subprocess.run(
+            cmd, cwd=cwd, stdout=f, stderr=subprocess.STDOUT, env=child_env(threads)
+        ).returncode
     if code:
         tail = log.read_text().splitlines()[-15:]
         raise RuntimeError(f"{shlex.join(cmd[:4])} ... failed ({code}); log {log}:\n" + "\n".join(tail))
@@ -182,10 +196,25 @@ def overlay_file(work: Path, name: str, content: dict) -> Path:
 def collect(task: str, work: Path, s: dict, threads: int) -> dict:
     data = work / "data"
     t = run_logged(
-        [sys.executable, str(ROOT / "cli.py"), "collect", "--task", task, "--episodes", str(s["episodes"]),
-         "--out", str(data), "--image-size", str(s["collect_image_size"]), "--workers", str(s["jobs"]),
-         "--no-progress"],
-        work / "logs" / "collect.txt", work, threads,
+        [
+            sys.executable,
+            str(ROOT / "cli.py"),
+            "collect",
+            "--task",
+            task,
+            "--episodes",
+            str(s["episodes"]),
+            "--out",
+            str(data),
+            "--image-size",
+            str(s["collect_image_size"]),
+            "--workers",
+            str(s["jobs"]),
+            "--no-progress",
+        ],
+        work / "logs" / "collect.txt",
+        work,
+        threads,
     )
     return {"data_dir": str(data), "collect_wall_s": round(t, 1)}
 
@@ -203,14 +232,23 @@ def pretrain(task: str, work: Path, s: dict, threads: int) -> dict:
 
         shutil.rmtree(ckpt.parent)
     t = run_logged(
-        [sys.executable, str(ROOT / "cli.py"), "fit",
-         "--config", str(ROOT / "configs" / "mae" / f"{task}.yaml"),
-         "--config", str(ROOT / "configs" / "mae" / "cpu.yaml"),
-         "--config", str(overlay),
-         f"--data.init_args.data_dir={work / 'data'}",
-         f"--data.init_args.episodes={s['episodes']}",
-         *csv_logger(work / "runs" / "mae_logs")],
-        work / "logs" / "mae.txt", work, threads,
+        [
+            sys.executable,
+            str(ROOT / "cli.py"),
+            "fit",
+            "--config",
+            str(ROOT / "configs" / "mae" / f"{task}.yaml"),
+            "--config",
+            str(ROOT / "configs" / "mae" / "cpu.yaml"),
+            "--config",
+            str(overlay),
+            f"--data.init_args.data_dir={work / 'data'}",
+            f"--data.init_args.episodes={s['episodes']}",
+            *csv_logger(work / "runs" / "mae_logs"),
+        ],
+        work / "logs" / "mae.txt",
+        work,
+        threads,
     )
     out = {"settings": want, "ckpt": str(ckpt), "train_wall_s": round(t, 1)}
     record.write_text(json.dumps(out))
@@ -219,23 +257,36 @@ def pretrain(task: str, work: Path, s: dict, threads: int) -> dict:
 
 def csv_logger(folder: Path) -> list[str]:
     """Loss curves as CSV next to the run (no W&B process per row; LearningRateMonitor needs a logger)."""
-    return ["--trainer.logger=lightning.pytorch.loggers.CSVLogger", f"--trainer.logger.save_dir={folder}",
-            "--trainer.enable_progress_bar=false", f"--trainer.default_root_dir={folder}"]
+    return [
+        "--trainer.logger=lightning.pytorch.loggers.CSVLogger",
+        f"--trainer.logger.save_dir={folder}",
+        "--trainer.enable_progress_bar=false",
+        f"--trainer.default_root_dir={folder}",
+    ]
 
 
 def fit_args(task: str, row: Row, work: Path, s: dict, mae_ckpt: str | None) -> list[str]:
     overlay = overlay_file(work, "policy_size", s["policy"])
-    args = [sys.executable, str(ROOT / "cli.py"), "fit",
-            "--config", str(ROOT / "configs" / f"{task}_{row.method}.yaml"),
-            "--config", str(ROOT / "configs" / "cpu.yaml")]
+    args = [
+        sys.executable,
+        str(ROOT / "cli.py"),
+        "fit",
+        "--config",
+        str(ROOT / "configs" / f"{task}_{row.method}.yaml"),
+        "--config",
+        str(ROOT / "configs" / "cpu.yaml"),
+    ]
     extra = list(row.args)
     while extra[:1] == ["--config"]:  # decoder configs go before the size overlay, as the README says
         args += ["--config", str(ROOT / extra[1])]
         extra = extra[2:]
-    args += ["--config", str(overlay),
-             f"--data.init_args.data_dir={work / 'data'}",
-             f"--data.init_args.episodes={s['episodes']}",
-             *csv_logger(work / "runs" / row.key)]
+    args += [
+        "--config",
+        str(overlay),
+        f"--data.init_args.data_dir={work / 'data'}",
+        f"--data.init_args.episodes={s['episodes']}",
+        *csv_logger(work / "runs" / row.key),
+    ]
     if row.views is not None:
         args.append(f"--model.init_args.views=[{','.join(row.views)}]")
     if uses_mae(row):
@@ -268,21 +319,45 @@ def run_row(task: str, row: Row, work: Path, s: dict, mae: dict | None, threads:
     out = work / "eval" / row.key
     ev = s["eval"]
     eval_s = run_logged(
-        [sys.executable, str(ROOT / "cli.py"), "eval", "--ckpt_path", str(ckpt), "--episodes", str(ev["episodes"]),
-         "--seed", str(ev["seed"]), "--out", str(out), "--no-progress", "--fresh"],
-        work / "logs" / f"{row.key}.eval.txt", work, threads,
+        [
+            sys.executable,
+            str(ROOT / "cli.py"),
+            "eval",
+            "--ckpt_path",
+            str(ckpt),
+            "--episodes",
+            str(ev["episodes"]),
+            "--seed",
+            str(ev["seed"]),
+            "--out",
+            str(out),
+            "--no-progress",
+            "--fresh",
+        ],
+        work / "logs" / f"{row.key}.eval.txt",
+        work,
+        threads,
     )
     report = json.loads((out / "eval.json").read_text())
     vc = report["view_counts"]
     return {
-        "table": row.table, "label": row.label, "column": row.column, "method": row.method,
-        "views": list(row.views) if row.views else "select", "extra_args": list(row.args),
-        "successes": report["successes"], "n_episodes": report["n_episodes"],
-        "success_rate": report["success_rate"], "ci95": report["ci95"],
+        "table": row.table,
+        "label": row.label,
+        "column": row.column,
+        "method": row.method,
+        "views": list(row.views) if row.views else "select",
+        "extra_args": list(row.args),
+        "successes": report["successes"],
+        "n_episodes": report["n_episodes"],
+        "success_rate": report["success_rate"],
+        "ci95": report["ci95"],
         "stage_fractions": report["stage_fractions"],
         "view_counts": {"overall": vc["overall"], "per_stage": vc.get("per_stage")},
-        "train_wall_s": round(train_s, 1), "eval_wall_s": round(eval_s, 1),
-        "steps": steps, "epochs": epochs, "threads": threads,
+        "train_wall_s": round(train_s, 1),
+        "eval_wall_s": round(eval_s, 1),
+        "steps": steps,
+        "epochs": epochs,
+        "threads": threads,
         "eval_seeds": [ev["seed"], ev["seed"] + ev["episodes"] - 1],
         "command": shlex.join(["python", *[a.replace(str(ROOT) + "/", "") for a in cmd[1:]]]),
         "commit": commit(),
@@ -310,14 +385,24 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
     work.mkdir(parents=True, exist_ok=True)
     path = RESULTS / f"repro_{task}.json"
     results = json.loads(path.read_text()) if path.exists() and not fresh else {}
-    results.update(task=task, cameras=p.cameras, size=s, size_file=SIZE_FILE.name,
-                   host=f"{platform.node()} ({os.cpu_count()} cores)")
+    results.update(
+        task=task,
+        cameras=p.cameras,
+        size=s,
+        size_file=SIZE_FILE.name,
+        host=f"{platform.node()} ({os.cpu_count()} cores)",
+    )
     results.setdefault("rows", {})
-    results["settings"] = settings = digest({k: s[k] for k in ("policy", "mae", "eval", "episodes", "selector")})
+    results["settings"] = settings = digest(
+        {k: s[k] for k in ("policy", "mae", "eval", "episodes", "selector")}
+    )
     todo = [r for r in rows if results["rows"].get(r.key, {}).get("settings") != settings]
     jobs, threads = s["jobs"], max(1, (os.cpu_count() or 1) // s["jobs"])
-    print(f"{task}: {len(rows) - len(todo)} of {len(rows)} rows done; {len(todo)} to run, {jobs} at a time "
-          f"({threads} thread(s) each); work in {work}", flush=True)
+    print(
+        f"{task}: {len(rows) - len(todo)} of {len(rows)} rows done; {len(todo)} to run, {jobs} at a time "
+        f"({threads} thread(s) each); work in {work}",
+        flush=True,
+    )
     if todo:
         results["collect"] = collect(task, work, s, threads * jobs)
         if any(uses_mae(r) for r in todo):
@@ -334,8 +419,11 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
         atomic_json(path, results)
         done = sum(results["rows"].get(x.key, {}).get("settings") == settings for x in todo)
         left = (time.perf_counter() - t_start) / done * (len(todo) - done) / 1
-        print(f"  done  {r.key}: {res['successes']}/{res['n_episodes']} in {time.perf_counter() - t0:.0f} s "
-              f"({done}/{len(todo)}; about {left / 60:.0f} min left)", flush=True)
+        print(
+            f"  done  {r.key}: {res['successes']}/{res['n_episodes']} in {time.perf_counter() - t0:.0f} s "
+            f"({done}/{len(todo)}; about {left / 60:.0f} min left)",
+            flush=True,
+        )
 
     with ThreadPoolExecutor(jobs) as pool:
         for f in [pool.submit(one, r) for r in todo]:
@@ -361,8 +449,16 @@ def table_md(table: str, results: list[dict]) -> list[str]:
     results = [{**d, "rows": current(d)} for d in results]
     cols = []
     for d in results:
-        rows = [r for r in d["rows"].values() if r["table"] == table or (table == "table3" and
-                r["label"] == "MAE-Diffusion" and any(x["table"] == "table3" for x in d["rows"].values()))]
+        rows = [
+            r
+            for r in d["rows"].values()
+            if r["table"] == table
+            or (
+                table == "table3"
+                and r["label"] == "MAE-Diffusion"
+                and any(x["table"] == "table3" for x in d["rows"].values())
+            )
+        ]
         if not rows:
             continue
         for c in [*d["cameras"], "both", "select"]:
@@ -412,34 +508,53 @@ def benchmarks_md() -> str:
         if lines:
             out += [f"## {title}", "", *lines, ""]
     for d in results:
-        out += [f"## {d['task']}: runs", "",
-                f"Demonstrations: {d['size']['episodes']}, collected at {d['size']['collect_image_size']} px "
-                f"({d.get('collect', {}).get('collect_wall_s', '?')} s). Host: {d['host']}.",
-                ""]
+        out += [
+            f"## {d['task']}: runs",
+            "",
+            f"Demonstrations: {d['size']['episodes']}, collected at {d['size']['collect_image_size']} px "
+            f"({d.get('collect', {}).get('collect_wall_s', '?')} s). Host: {d['host']}.",
+            "",
+        ]
         if d.get("mae"):
-            out += [f"MV-MAE pretraining (stage 0, shared by every MAE row): {d['mae']['train_wall_s'] / 60:.1f} min.",
-                    ""]
-        out += ["| row | success | reached stages | train min | steps (epochs) | eval s | threads | commit |",
-                "|---|---|---|---|---|---|---|---|"]
+            out += [
+                "MV-MAE pretraining (stage 0, shared by every MAE row): "
+                f"{d['mae']['train_wall_s'] / 60:.1f} min.",
+                "",
+            ]
+        out += [
+            "| row | success | reached stages | train min | steps (epochs) | eval s | threads | commit |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
         for key, r in d["rows"].items():
             stages = ", ".join(f"{k} {v:.0%}" for k, v in r["stage_fractions"].items())
             if r.get("settings") != d.get("settings"):
                 stages += " (other settings: not in the tables above)"
-            out.append(f"| `{key}` | {pct(r)} | {stages} | {r['train_wall_s'] / 60:.1f} | {r['steps']} ({r['epochs']}) "
-                       f"| {r['eval_wall_s']:.0f} | {r['threads']} | {r['commit']} |")
+            out.append(
+                f"| `{key}` | {pct(r)} | {stages} | {r['train_wall_s'] / 60:.1f} | "
+                f"{r['steps']} ({r['epochs']}) | {r['eval_wall_s']:.0f} | {r['threads']} | {r['commit']} |"
+            )
         sel = [(k, r) for k, r in d["rows"].items() if r["views"] == "select"]
         for key, r in sel:
             ps = r["view_counts"].get("per_stage") or {}
             if ps:
                 cams = list(r["view_counts"]["overall"])
-                out += ["", f"`{key}`: views chosen per task phase (chunks that started in it, over all episodes):",
-                        "", "| phase | " + " | ".join(cams) + " |", "|---" * (len(cams) + 1) + "|"]
+                out += [
+                    "",
+                    f"`{key}`: views chosen per task phase (chunks that started in it, over all episodes):",
+                    "",
+                    "| phase | " + " | ".join(cams) + " |",
+                    "|---" * (len(cams) + 1) + "|",
+                ]
                 for phase, counts in ps.items():
                     if sum(counts.values()):
                         out.append(f"| {phase} | " + " | ".join(str(counts[c]) for c in cams) + " |")
-        out += ["", "Commands (from the work folder `repro/<task>`; the evaluation is "
-                f"`python cli.py eval --ckpt_path repro/{d['task']}/runs/<row>/checkpoints/last.ckpt "
-                f"--episodes 50 --seed {d['size']['eval']['seed']}`):", ""]
+        out += [
+            "",
+            "Commands (from the work folder `repro/<task>`; the evaluation is "
+            f"`python cli.py eval --ckpt_path repro/{d['task']}/runs/<row>/checkpoints/last.ckpt "
+            f"--episodes 50 --seed {d['size']['eval']['seed']}`):",
+            "",
+        ]
         for key, r in d["rows"].items():
             out.append(f"- `{key}`: `{r['command']}`")
         out.append("")
@@ -466,7 +581,9 @@ def main(argv: list[str] | None = None) -> int:
     if not a.report:
         if not a.task:
             ap.error("--task is required (or --report)")
-        path = reproduce(a.task, a.tables.split(","), Path(a.work), a.rows.split(",") if a.rows else None, a.fresh)
+        path = reproduce(
+            a.task, a.tables.split(","), Path(a.work), a.rows.split(",") if a.rows else None, a.fresh
+        )
         print(f"results: {path}")
     print(f"wrote {write_benchmarks(Path(a.benchmarks))}")
     return 0

@@ -1,7 +1,7 @@
 """The ResNet-18 image encoder of the Diffusion Policy and ACT baselines (Tables 1 and 2).
 
-Each view goes through a timm ResNet-18 trunk (stride 32, 512 channels; see ``stages``) and becomes K tokens of
-width ``out_dim``, plus a learned embedding of its view id:
+Each view goes through a timm ResNet-18 trunk (stride 32, 512 channels; see ``stages``) and becomes
+K tokens of width ``out_dim``, plus a learned embedding of its view id:
 
 - ``spatial="avg"``: global average pool, one token a view (Diffusion Policy's ResNet features);
 - ``spatial="softmax"``: spatial-softmax keypoints (expected x, y of ``num_keypoints`` heat maps, as
@@ -134,7 +134,9 @@ class ResNetEncoder(nn.Module):
     ):
         super().__init__()
         if stages not in (1, 2, 3, 4):
-            raise ValueError(f"ResNetEncoder: stages must be 1, 2, 3 or 4 (residual stages kept); got {stages}")
+            raise ValueError(
+                f"ResNetEncoder: stages must be 1, 2, 3 or 4 (residual stages kept); got {stages}"
+            )
         if spatial not in SPATIAL:
             raise ValueError(f"ResNetEncoder: spatial={spatial!r} is not one of {SPATIAL}")
         if spatial == "tokens" and out_dim % 4:

@@ -21,7 +21,9 @@ TOY = {
     "jobs": 2,
     "policy": {
         "trainer": {"max_epochs": 2, "limit_train_batches": 2, "limit_val_batches": 1},
-        "model": {"init_args": {"resnet": {"out_dim": 16, "spatial": "softmax", "num_keypoints": 4, "stages": 2}}},
+        "model": {
+            "init_args": {"resnet": {"out_dim": 16, "spatial": "softmax", "num_keypoints": 4, "stages": 2}}
+        },
         "data": {"init_args": {"image_size": 40, "crop_size": 32, "chunk_size": 20, "batch_size": 4}},
     },
     "mae": {
@@ -71,7 +73,7 @@ def test_rows_train_evaluate_resume_and_report(toy):
 
     md = (toy / "B.md").read_text()
     assert "## Table 1" in md and "| Diffusion Policy |" in md and "| MAE-Select |" in md
-    assert f"pick_up_cup front" in md and "views chosen per task phase" in md
+    assert "pick_up_cup front" in md and "views chosen per task phase" in md
 
     # Resume: finished rows with the same settings are not run again.
     again = run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")
@@ -99,8 +101,15 @@ def test_bad_task_and_rows_name_the_choices(toy):
 def test_plan_matches_the_paper_tables():
     p = reproduce.plan("box_in_cabinet", ["table1", "table3"])
     keys = [r.key for r in p.rows]
-    assert keys[:7] == ["dp_top", "dp_left", "dp_both", "mae_diffusion_top", "mae_diffusion_left",
-                        "mae_diffusion_both", "mae_select"]
+    assert keys[:7] == [
+        "dp_top",
+        "dp_left",
+        "dp_both",
+        "mae_diffusion_top",
+        "mae_diffusion_left",
+        "mae_diffusion_both",
+        "mae_select",
+    ]
     # Table 3 reuses Table 1's MAE-Diffusion runs instead of training them twice.
     assert keys[7:] == ["mae_encoder_top", "mae_encoder_left", "mae_encoder_both"]
     act = reproduce.plan("phone_on_base", ["table2"]).rows
