@@ -97,11 +97,11 @@ def train_checkpoint(data_dir: Path, out: Path) -> Path:
     return path
 
 
-def eval_split(ckpt: Path, out: Path, episodes: int) -> dict:
+def eval_split(ckpt: Path, out: Path, episodes: int, device: str = "cpu") -> dict:
     from maeselect.eval.rollout import evaluate
     from maeselect.policy import CheckpointPolicy
 
-    policy = CheckpointPolicy.from_checkpoint(ckpt)
+    policy = CheckpointPolicy.from_checkpoint(ckpt, device=device)
     report = evaluate(policy, TASK, range(100000, 100000 + episodes), out, progress=False, plot=False)
     t = report["timing"]
     total = sum(t.get(k, 0.0) for k in ("physics_s", "rendering_s", "policy_s"))
@@ -142,20 +142,27 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--paper", action="store_true", help="also the paper size (slow on a CPU)")
     p.add_argument("--episodes", type=int, default=3)
+    p.add_argument("--device", default="cpu", help="torch device of training and of the policy (cpu, cuda)")
+    p.add_argument("--batch-paper", type=int, default=4, help="batch at the paper size (a GPU: 32)")
     p.add_argument("--out", default=str(ROOT / "bench" / "results" / "perf.json"))
     args = p.parse_args(argv)
     torch.set_num_threads(os.cpu_count() or 1)
-    device = torch.device("cpu")
+    device = torch.device(args.device)
     from maeselect.sim.collect import collect
 
     result: dict = {"command": "python bench/perf.py " + " ".join(sys.argv[1:] if argv is None else argv)}
+    result["device"] = torch.cuda.get_device_name(device) if device.type == "cuda" else f"cpu x{os.cpu_count()}"
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         data = tmp / "data"
         collect(TASK, data, episodes=4, image_size=72, seed=0, workers=1, progress=False)
         rows = [measure(m, True, 32, 5, 20, device) for m in ("dp", "mae_diffusion", "mae_select")]
         if args.paper:
-            rows += [measure(m, False, 4, 2, 3, device) for m in ("dp", "mae_diffusion", "mae_select")]
+            reps = 20 if device.type == "cuda" else 3
+            rows += [
+                measure(m, False, args.batch_paper, 2 if reps == 3 else 10, reps, device)
+                for m in ("dp", "mae_diffusion", "mae_select")
+            ]
         result["training_and_latency"] = rows
         consume = next(
             r["train_samples_per_s"] for r in rows if r["method"] == "mae_select" and r["size"] == "cpu"
@@ -168,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
             "target": 4,
         }
         ckpt = train_checkpoint(data, tmp)
-        result["evaluation"] = eval_split(ckpt, tmp / "eval", args.episodes)
+        result["evaluation"] = eval_split(ckpt, tmp / "eval", args.episodes, args.device)
         result["evaluation"]["target_policy_fraction"] = 0.25
         result["rendering"] = render_saving(int(result["evaluation"]["chunks_per_episode"] * CHUNK))
     sim = ROOT / "bench" / "results" / "sim_speed.json"

@@ -151,8 +151,13 @@ def main() -> int:
         ("mae_speed", mae),
         ("policy_speed", policy),
         ("perf", perf),
+        ("mae_speed_gpu", mae),
+        ("policy_speed_gpu", policy),
+        ("perf_gpu", perf),
     ):
         d = load(name)
+        if d is None and name.endswith("_gpu"):
+            continue  # written by bench/gpu.sh on a GPU machine only
         if d is None:
             print(f"(no bench/results/{name}.json yet)\n")
             continue
