@@ -151,7 +151,8 @@ def main(argv: list[str] | None = None) -> int:
     from maeselect.sim.collect import collect
 
     result: dict = {"command": "python bench/perf.py " + " ".join(sys.argv[1:] if argv is None else argv)}
-    result["device"] = torch.cuda.get_device_name(device) if device.type == "cuda" else f"cpu x{os.cpu_count()}"
+    cuda = device.type == "cuda"
+    result["device"] = torch.cuda.get_device_name(device) if cuda else f"cpu x{os.cpu_count()}"
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         data = tmp / "data"
