@@ -115,6 +115,51 @@ def eval_split(ckpt: Path, out: Path, episodes: int, device: str = "cpu") -> dic
     }
 
 
+def latency_split(ckpt: Path, device: str = "cpu", reps: int = 30) -> dict:
+    """Per-chunk policy latency split into its fixed part (context, selector) and per DDIM step.
+
+    ``act`` is timed with the configured DDIM steps and with one; the difference over the step
+    difference is the cost of one denoiser pass. It says how many steps would fit a given share.
+    """
+    import numpy as np
+
+    from maeselect.contract import Observation
+    from maeselect.policy import CheckpointPolicy
+
+    policy = CheckpointPolicy.from_checkpoint(ckpt, device=device)
+    decoder = policy.module.decoder
+    size = policy.image_size
+    first = policy.reset(100000)
+    rng = np.random.default_rng(0)
+    obs = Observation(
+        images={first[0]: rng.integers(0, 256, (size, size, 3), dtype=np.uint8)},
+        qpos=np.zeros(policy.module.hparams.state_dim),
+        step=0,
+    )
+    configured = decoder.num_inference_steps
+
+    def median_ms(steps: int) -> float:
+        decoder.num_inference_steps = steps
+        policy.act(obs)
+        times = []
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            policy.act(obs)
+            times.append(time.perf_counter() - t0)
+        return 1000 * sorted(times)[len(times) // 2]
+
+    full, one = median_ms(configured), median_ms(1)
+    decoder.num_inference_steps = configured
+    per_step = (full - one) / (configured - 1) if configured > 1 else 0.0
+    return {
+        "ddim_steps": configured,
+        "ms_per_chunk": round(full, 2),
+        "ms_per_chunk_1_step": round(one, 2),
+        "ms_per_ddim_step": round(per_step, 2),
+        "ms_fixed": round(one - per_step, 2),
+    }
+
+
 def render_saving(episode_len: int, size: int = 72, reps: int = 30) -> dict:
     from maeselect.sim.registry import make
 
@@ -178,6 +223,13 @@ def main(argv: list[str] | None = None) -> int:
         ckpt = train_checkpoint(data, tmp)
         result["evaluation"] = eval_split(ckpt, tmp / "eval", args.episodes, args.device)
         result["evaluation"]["target_policy_fraction"] = 0.25
+        split = latency_split(ckpt, args.device)
+        ev = result["evaluation"]
+        rest = ev["per_episode_s"]["physics_s"] + ev["per_episode_s"]["rendering_s"]
+        # policy share p = n c / (n c + rest) <= 0.25  <=>  c <= rest / (3 n), c = fixed + k * per_step
+        budget_ms = 1000 * rest / (3 * ev["chunks_per_episode"])
+        split["ms_per_chunk_for_25_percent"] = round(budget_ms, 2)
+        result["latency_split"] = split
         result["rendering"] = render_saving(int(result["evaluation"]["chunks_per_episode"] * CHUNK))
     sim = ROOT / "bench" / "results" / "sim_speed.json"
     if sim.exists():

@@ -121,7 +121,8 @@ def perf(d: dict) -> list[str]:
     ev, ld, rd = d["evaluation"], d["loader"], d["rendering"]
     per = ev["per_episode_s"]
     lines = [
-        f"Where the time goes (`{d['command']}`): MAE-Select, CPU size, chunk 20, `box_in_bin`.",
+        f"Where the time goes (`{d['command']}`, {d.get('device', 'cpu')}): MAE-Select, CPU size, "
+        "chunk 20, `box_in_bin`.",
         "",
         "| figure | measured | target |",
         "|---|---|---|",
@@ -134,6 +135,14 @@ def perf(d: dict) -> list[str]:
         f"| rendering only the selected camera instead of both: saving | {rd['saving_fraction']:.0%} "
         f"({rd['selected_only_s_per_episode']} vs {rd['all_candidates_s_per_episode']} s per episode) | |",
     ]
+    if "latency_split" in d:
+        ls = d["latency_split"]
+        lines.append(
+            f"| policy ms per chunk: {ls['ddim_steps']} DDIM steps / 1 step; fixed part; per DDIM step "
+            f"| {ls['ms_per_chunk']} / {ls['ms_per_chunk_1_step']}; {ls['ms_fixed']}; "
+            f"{ls['ms_per_ddim_step']} "
+            f"| <= {ls['ms_per_chunk_for_25_percent']} for 25% |"
+        )
     for task, c in d.get("collection", {}).items():
         if task != "source":
             lines.append(

@@ -1,18 +1,21 @@
-# The fixed CPU size of bench/reproduce.py (issue 7). Chosen on the baselines (Diffusion Policy,
-# then MAE-Diffusion) on box_in_bin before any MAE-Select run; see BENCHMARKS.md for the probes.
-# Every policy row gets configs/<task>_<method>.yaml + configs/cpu.yaml + `policy` below; the MV-MAE
-# of stage 0 gets configs/mae/<task>.yaml + configs/mae/cpu.yaml + `mae` below.
+# The fixed CPU size of bench/reproduce.py (issue 7), chosen on baseline probes only (Diffusion
+# Policy, ACT, MAE-Diffusion; never MAE-Select): see "How the CPU size was chosen" in BENCHMARKS.md.
+# Every policy row gets configs/<task>_<method>.yaml + configs/cpu.yaml + `policy` below (+ `resnet`
+# for the ResNet rows, + `selector` for MAE-Select); the stage-0 MV-MAE gets
+# configs/mae/<task>.yaml + configs/mae/cpu.yaml + `mae` below. Editing this file reruns the rows.
 episodes: 50              # demonstrations, seeds 0..49 (the paper's 50)
 collect_image_size: 72    # frames stored at the training image size (no resize)
-jobs: 2                   # rows trained side by side, with 1 thread each on 2 cores
+jobs: 2                   # rows trained side by side, 1 thread each on 2 cores
 policy:
-  trainer: {max_epochs: 6, limit_train_batches: null, limit_val_batches: 2}
-  model:
-    init_args:
-      # ResNet-18 cut after its second stage: an 8 x 8 map at 64 px, where keypoints keep position
-      resnet: {out_dim: 64, spatial: softmax, num_keypoints: 32, stages: 2}
+  trainer: {max_epochs: 10, limit_train_batches: null, limit_val_batches: 4}
   data:
-    init_args: {image_size: 72, crop_size: 64, chunk_size: 20, batch_size: 32, num_workers: 0}
+    # no random crop: at a few thousand steps the augmentation costs more than it gives
+    init_args: {image_size: 72, crop_size: 64, random_crop: false, chunk_size: 20, batch_size: 32, num_workers: 0}
+resnet:
+  # ResNet-18 cut after its second stage (stride 8: an 8 x 8 map at 64 px, where the full trunk
+  # leaves 2 x 2); Diffusion Policy keeps spatial-softmax keypoints, ACT the feature-map tokens.
+  diffusion: {out_dim: 64, spatial: softmax, num_keypoints: 32, stages: 2}
+  act: {out_dim: 64, spatial: tokens, stages: 2}
 mae:
   trainer: {max_epochs: 4, limit_train_batches: null, limit_val_batches: 4}
   data:

@@ -273,13 +273,12 @@ def fit_args(task: str, row: Row, work: Path, s: dict, mae_ckpt: str | None) -> 
         "fit",
         "--config",
         str(ROOT / "configs" / f"{task}_{row.method}.yaml"),
-        "--config",
-        str(ROOT / "configs" / "cpu.yaml"),
     ]
     extra = list(row.args)
-    while extra[:1] == ["--config"]:  # decoder configs go before the size overlay, as the README says
+    while extra[:1] == ["--config"]:  # a decoder config goes before the CPU overlay, as the README says
         args += ["--config", str(ROOT / extra[1])]
         extra = extra[2:]
+    args += ["--config", str(ROOT / "configs" / "cpu.yaml")]
     args += [
         "--config",
         str(overlay),
@@ -291,6 +290,9 @@ def fit_args(task: str, row: Row, work: Path, s: dict, mae_ckpt: str | None) -> 
         args.append(f"--model.init_args.views=[{','.join(row.views)}]")
     if uses_mae(row):
         args.append(f"--model.init_args.mae_ckpt={mae_ckpt}")
+    elif s.get("resnet"):  # the ResNet rows: each decoder family keeps its own kind of image tokens
+        family = "act" if row.method == "act" else "diffusion"
+        args.append("--model.init_args.resnet=" + json.dumps(s["resnet"][family]))
     if row.method == "mae_select" and s.get("selector"):
         args += [f"--model.init_args.selector.init_args.{k}={v}" for k, v in s["selector"].items()]
     return args + extra
@@ -397,6 +399,9 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
         {k: s[k] for k in ("policy", "mae", "eval", "episodes", "selector")}
     )
     todo = [r for r in rows if results["rows"].get(r.key, {}).get("settings") != settings]
+    # Longest first (MAE-Select trains two chunks and the selector; two views cost more than one):
+    # with rows side by side this finishes the table soonest, and the longest row is never left last.
+    todo.sort(key=lambda r: (r.views is not None, -len(r.views or ())), reverse=False)
     jobs, threads = s["jobs"], max(1, (os.cpu_count() or 1) // s["jobs"])
     print(
         f"{task}: {len(rows) - len(todo)} of {len(rows)} rows done; {len(todo)} to run, {jobs} at a time "

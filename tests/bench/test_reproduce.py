@@ -31,6 +31,10 @@ TOY = {
         "model": {"init_args": {"mae": {"init_args": {"image_size": 32}}}},
         "data": {"init_args": {"image_size": 40, "crop_size": 32, "batch_size": 4}},
     },
+    "resnet": {
+        "diffusion": {"out_dim": 16, "spatial": "softmax", "num_keypoints": 4, "stages": 2},
+        "act": {"out_dim": 16, "spatial": "tokens", "stages": 2},
+    },
     "selector": {"hidden": 16, "heads": 2, "depth": 1},
     "eval": {"episodes": 2, "seed": 100000},
 }
@@ -64,6 +68,7 @@ def test_rows_train_evaluate_resume_and_report(toy):
         assert r["train_wall_s"] > 0 and r["eval_wall_s"] > 0 and r["command"].startswith("python cli.py fit")
         assert (toy / "work" / "pick_up_cup" / "eval" / key / "eval.json").exists()
     assert rows["dp_front"]["views"] == ["front"] and "views=[front]" in rows["dp_front"]["command"]
+    assert '"spatial": "softmax"' in rows["dp_front"]["command"]  # the size's ResNet for diffusion rows
     # MAE rows load the stage-0 MV-MAE trained on the same demonstrations.
     assert "mae_ckpt=" in rows["mae_select"]["command"] and Path(res["mae"]["ckpt"]).exists()
     # MAE-Select chose one camera a chunk; its choices are filed by task phase (8 chunks x 2 episodes).
