@@ -8,7 +8,8 @@ same fixed seeds:
 - ``table2``: the same with the ACT decoder (ACT, MAE-ACT, MAE-Select with ACT);
 - ``table3``: MAE-Encoder (the MV-MAE encoder's features only) on each camera and both; its
   MAE-Diffusion rows are those of ``table1`` (the same run, trained once);
-- ``anticollapse``: MAE-Select with each of the selector's anti-collapse options, labelled apart.
+- ``anticollapse`` / ``anticollapse_act``: MAE-Select (diffusion / ACT decoder) with each of the
+  selector's anti-collapse options, each a separately labelled row.
 
 Every row is a configuration of the same experiment configs (``configs/<task>_<method>.yaml``) plus
 ``configs/cpu.yaml`` plus this benchmark's fixed CPU size (``bench/repro_cpu.yaml``: image size,
@@ -48,7 +49,7 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "bench" / "results"
 SIZE_FILE = ROOT / "bench" / "repro_cpu.yaml"
-TABLES = ("table1", "table2", "table3", "anticollapse")
+TABLES = ("table1", "table2", "table3", "anticollapse", "anticollapse_act")
 
 
 @dataclass(frozen=True)
@@ -110,15 +111,28 @@ def plan(task: str, tables: list[str]) -> Plan:
         elif table == "table3":
             p.rows += fixed_rows(table, "mae_encoder", "MAE-Encoder", cams)
             p.rows += fixed_rows("table1", "mae_diffusion", "MAE-Diffusion", cams)
-        elif table == "anticollapse":
+        elif table in ("anticollapse", "anticollapse_act"):
             m = "--model.init_args."
+            dec, suffix, name = (
+                (act, "_act", "MAE-Select (ACT)") if table.endswith("_act") else ((), "", "MAE-Select")
+            )
             for key, label, opt in (
-                ("mae_select_gumbel", "MAE-Select + Gumbel noise", (f"{m}gumbel=true",)),
-                ("mae_select_eps", "MAE-Select + epsilon-random view (0.1)", (f"{m}epsilon=0.1",)),
-                ("mae_select_entropy", "MAE-Select + usage-entropy bonus (0.1)", (f"{m}entropy_weight=0.1",)),
-                ("mae_select_balance", "MAE-Select + load-balance loss (0.1)", (f"{m}balance_weight=0.1",)),
+                ("gumbel", "+ Gumbel noise", (f"{m}gumbel=true",)),
+                ("eps", "+ epsilon-random view (0.1)", (f"{m}epsilon=0.1",)),
+                ("entropy", "+ usage-entropy bonus (0.1)", (f"{m}entropy_weight=0.1",)),
+                ("balance", "+ load-balance loss (0.1)", (f"{m}balance_weight=0.1",)),
             ):
-                p.rows.append(Row(key, table, "mae_select", label, None, opt, "select"))
+                p.rows.append(
+                    Row(
+                        f"mae_select{suffix}_{key}",
+                        table,
+                        "mae_select",
+                        f"{name} {label}",
+                        None,
+                        (*dec, *opt),
+                        "select",
+                    )
+                )
         else:
             raise SystemExit(f"reproduce: unknown table {table!r}; choose from {', '.join(TABLES)}")
     seen: dict[str, Row] = {}
@@ -507,6 +521,7 @@ def benchmarks_md() -> str:
         "table2": "Table 2: the ACT decoder",
         "table3": "Table 3: MAE-Encoder against MAE-Diffusion",
         "anticollapse": "MAE-Select's anti-collapse options (item 3 of issue 7)",
+        "anticollapse_act": "MAE-Select (ACT) with each anti-collapse option (item 3 of issue 7)",
     }
     for table, title in titles.items():
         lines = table_md(table, results)
