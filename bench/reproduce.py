@@ -39,6 +39,7 @@ import platform
 import shlex
 import subprocess
 import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -429,19 +430,26 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
         atomic_json(path, results)
     t_start = time.perf_counter()
 
+    lock = threading.Lock()  # rows finish on worker threads: one writer of the JSON and stdout at a time
+
+    def say(text: str) -> None:
+        with lock:
+            print(text, flush=True)
+
     def one(r: Row) -> None:
         t0 = time.perf_counter()
-        print(f"  start {r.key}", flush=True)
+        say(f"  start {r.key}")
         res = run_row(task, r, work, s, results.get("mae"), threads)
         res["settings"] = settings
-        results["rows"][r.key] = res
-        atomic_json(path, results)
+        with lock:
+            results["rows"][r.key] = res
+            atomic_json(path, results)
         done = sum(results["rows"].get(x.key, {}).get("settings") == settings for x in todo)
-        left = (time.perf_counter() - t_start) / done * (len(todo) - done) / 1
-        print(
+        # wall time per finished row (rows side by side included) times the rows left
+        left = (time.perf_counter() - t_start) / done * (len(todo) - done)
+        say(
             f"  done  {r.key}: {res['successes']}/{res['n_episodes']} in {time.perf_counter() - t0:.0f} s "
-            f"({done}/{len(todo)}; about {left / 60:.0f} min left)",
-            flush=True,
+            f"({done}/{len(todo)}; about {left / 60:.0f} min left)"
         )
 
     with ThreadPoolExecutor(jobs) as pool:
