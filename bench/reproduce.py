@@ -578,9 +578,11 @@ def benchmarks_md() -> str:
                         out.append(f"| {phase} | " + " | ".join(str(counts[c]) for c in cams) + " |")
         out += [
             "",
-            "Commands (from the work folder `repro/<task>`; the evaluation is "
-            f"`python cli.py eval --ckpt_path repro/{d['task']}/runs/<row>/checkpoints/last.ckpt "
-            f"--episodes 50 --seed {d['size']['eval']['seed']}`):",
+            "Commands, run from the repository root (each row's CSV log and checkpoint land in "
+            f"`repro/{d['task']}/runs/<row>/version_0/`; the evaluation is `python cli.py eval --ckpt_path "
+            f"repro/{d['task']}/runs/<row>/version_0/checkpoints/last.ckpt --episodes "
+            f"{d['size']['eval']['episodes']} --seed {d['size']['eval']['seed']} "
+            f"--out repro/{d['task']}/eval/<row>`):",
             "",
         ]
         for key, r in d["rows"].items():
