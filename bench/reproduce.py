@@ -326,6 +326,7 @@ def run_row(task: str, row: Row, work: Path, s: dict, mae: dict | None, threads:
         import shutil
 
         shutil.rmtree(run_dir)
+    started_at = commit()  # the code that trains this row (HEAD may move while it runs)
     cmd = fit_args(task, row, work, s, mae["ckpt"] if mae else None)
     train_s = run_logged(cmd, work / "logs" / f"{row.key}.fit.txt", work, threads)
     found = sorted(run_dir.rglob("last.ckpt"))
@@ -377,7 +378,7 @@ def run_row(task: str, row: Row, work: Path, s: dict, mae: dict | None, threads:
         "threads": threads,
         "eval_seeds": [ev["seed"], ev["seed"] + ev["episodes"] - 1],
         "command": shlex.join(["python", *[a.replace(str(ROOT) + "/", "") for a in cmd[1:]]]),
-        "commit": commit(),
+        "commit": started_at,
         "finished": time.strftime("%Y-%m-%d %H:%M:%S"),
     }
 
