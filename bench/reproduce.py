@@ -37,6 +37,7 @@ import json
 import os
 import platform
 import shlex
+import shutil
 import subprocess
 import sys
 import threading
@@ -159,13 +160,22 @@ def digest(obj) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()[:12]
 
 
+SETTINGS = ("policy", "mae", "eval", "episodes", "selector", "resnet")
+"""The parts of the size file a row's result depends on (``jobs`` and paths do not count)."""
+
+
+def settings_digest(s: dict) -> str:
+    return digest({k: s.get(k) for k in SETTINGS})
+
+
 def commit() -> str:
     try:
         out = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
         )
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--", "maeselect", "configs", "bench"],
+            # results written by the runs themselves do not make the code dirty
+            ["git", "status", "--porcelain", "--", "maeselect", "configs", "bench", ":!bench/results"],
             cwd=ROOT,
             capture_output=True,
             text=True,
@@ -204,7 +214,9 @@ def run_logged(cmd: list[str], log: Path, cwd: Path, threads: int) -> float:
 
 def overlay_file(work: Path, name: str, content: dict) -> Path:
     path = work / f"{name}.yaml"
-    path.write_text(yaml.safe_dump(content, sort_keys=False))
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(yaml.safe_dump(content, sort_keys=False))
+    os.replace(tmp, path)
     return path
 
 
@@ -239,12 +251,11 @@ def pretrain(task: str, work: Path, s: dict, threads: int) -> dict:
     ckpt = work / "runs" / "mae" / task / "last.ckpt"  # the config's dirpath, relative to ``work``
     record = work / "logs" / "mae.json"
     want = digest(s["mae"])
-    if record.exists() and json.loads(record.read_text()).get("settings") == want and ckpt.exists():
-        return json.loads(record.read_text())
+    done = json.loads(record.read_text()) if record.exists() else {}
+    if done.get("settings") == want and ckpt.exists():
+        return done
     overlay = overlay_file(work, "mae_size", s["mae"])
     if ckpt.parent.exists():  # a stale or half-finished stage 0: Lightning would version its files
-        import shutil
-
         shutil.rmtree(ckpt.parent)
     t = run_logged(
         [
@@ -281,7 +292,8 @@ def csv_logger(folder: Path) -> list[str]:
 
 
 def fit_args(task: str, row: Row, work: Path, s: dict, mae_ckpt: str | None) -> list[str]:
-    overlay = overlay_file(work, "policy_size", s["policy"])
+    """The ``cli.py fit`` command of ``row``; the size overlay ``work/policy_size.yaml`` must exist."""
+    overlay = work / "policy_size.yaml"
     args = [
         sys.executable,
         str(ROOT / "cli.py"),
@@ -323,8 +335,6 @@ def steps_of(ckpt: Path) -> int:
 def run_row(task: str, row: Row, work: Path, s: dict, mae: dict | None, threads: int) -> dict:
     run_dir = work / "runs" / row.key
     if run_dir.exists():  # an interrupted row starts over: its settings are the same, its state is not
-        import shutil
-
         shutil.rmtree(run_dir)
     started_at = commit()  # the code that trains this row (HEAD may move while it runs)
     cmd = fit_args(task, row, work, s, mae["ckpt"] if mae else None)
@@ -411,13 +421,11 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
         host=f"{platform.node()} ({os.cpu_count()} cores)",
     )
     results.setdefault("rows", {})
-    results["settings"] = settings = digest(
-        {k: s[k] for k in ("policy", "mae", "eval", "episodes", "selector")}
-    )
+    results["settings"] = settings = settings_digest(s)
     todo = [r for r in rows if results["rows"].get(r.key, {}).get("settings") != settings]
     # Longest first (MAE-Select trains two chunks and the selector; two views cost more than one):
     # with rows side by side this finishes the table soonest, and the longest row is never left last.
-    todo.sort(key=lambda r: (r.views is not None, -len(r.views or ())), reverse=False)
+    todo.sort(key=lambda r: (r.views is not None, -len(r.views or ())))
     jobs, threads = s["jobs"], max(1, (os.cpu_count() or 1) // s["jobs"])
     print(
         f"{task}: {len(rows) - len(todo)} of {len(rows)} rows done; {len(todo)} to run, {jobs} at a time "
@@ -425,6 +433,8 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
         flush=True,
     )
     if todo:
+        # written once, before rows run side by side: no child can read it half-written
+        overlay_file(work, "policy_size", s["policy"])
         results["collect"] = collect(task, work, s, threads * jobs)
         if any(uses_mae(r) for r in todo):
             results["mae"] = pretrain(task, work, s, threads * jobs)
@@ -472,21 +482,19 @@ def current(d: dict) -> dict:
     return {k: r for k, r in d["rows"].items() if r.get("settings") == d.get("settings")}
 
 
+def in_table(r: dict, table: str) -> bool:
+    """Whether row ``r`` belongs in ``table``: Table 3 also shows Table 1's MAE-Diffusion runs."""
+    return r["table"] == table or (table == "table3" and r["label"] == "MAE-Diffusion")
+
+
 def table_md(table: str, results: list[dict]) -> list[str]:
     """A paper-style table: one row label, one column per (task, view)."""
     results = [{**d, "rows": current(d)} for d in results]
     cols = []
     for d in results:
-        rows = [
-            r
-            for r in d["rows"].values()
-            if r["table"] == table
-            or (
-                table == "table3"
-                and r["label"] == "MAE-Diffusion"
-                and any(x["table"] == "table3" for x in d["rows"].values())
-            )
-        ]
+        if not any(r["table"] == table for r in d["rows"].values()):  # borrowed rows alone: no column
+            continue
+        rows = [r for r in d["rows"].values() if in_table(r, table)]
         if not rows:
             continue
         for c in [*d["cameras"], "both", "select"]:
@@ -497,9 +505,7 @@ def table_md(table: str, results: list[dict]) -> list[str]:
     labels = []
     for d in results:
         for r in d["rows"].values():
-            if (r["table"] == table or (table == "table3" and r["label"] == "MAE-Diffusion")) and (
-                r["label"] not in labels
-            ):
+            if in_table(r, table) and r["label"] not in labels:
                 labels.append(r["label"])
     lines = ["| method | " + " | ".join(f"{t} {c}" for t, c in cols) + " |", "|---" * (len(cols) + 1) + "|"]
     by = {(d["task"], r["label"], r["column"]): r for d in results for r in d["rows"].values()}
