@@ -3,10 +3,12 @@
 Lifecycle:
 
 - :meth:`ChunkDataModule.prepare_data` (once, rank 0): when ``data_dir`` is missing, holds no
-  ``*.hdf5`` or an interrupted collection, and ``task`` is set, runs the scripted expert through
-  ``maeselect.sim.collect``; then validates every episode (:func:`maeselect.data.episodes.scan_episodes`).
-- :meth:`ChunkDataModule.setup` (every rank): validates (once per process), splits the episodes by
-  episode with ``split_seed``, computes or reads ``stats.json`` over the training episodes, fills
+  ``*.hdf5``, fewer than ``episodes`` or an interrupted collection, and ``task`` is set, runs the
+  scripted expert through ``maeselect.sim.collect`` (which extends a shorter collection); then
+  validates every episode (:func:`maeselect.data.episodes.scan_episodes`).
+- :meth:`ChunkDataModule.setup` (every rank): validates (once per process), keeps the first
+  ``episodes`` usable episodes (by file name; all with ``episodes: null``), splits them by episode
+  with ``split_seed``, computes or reads ``stats.json`` over the training episodes, fills
   ``.stats`` and ``.spec``, and loads the RAM cache when ``cache`` asks for it.
 
 Batches follow :class:`maeselect.contract.ChunkBatch`: images uint8 (B, V, 3, H, W) in the order of
@@ -49,6 +51,8 @@ log = logging.getLogger(__name__)
 
 CACHE_MODES = ("auto", "ram", "none")
 DEFAULT_FPS = 50
+DEFAULT_EPISODES = 50
+"""Episodes generated into an empty ``data_dir`` when ``episodes`` is ``None``."""
 
 
 def split_episodes(n: int, val_fraction: float, seed: int) -> tuple[list[int], list[int]]:
@@ -88,7 +92,10 @@ class ChunkDataModule(pl.LightningDataModule):
         split_seed: seed of the episode split.
         pairs: also yield the chunk at t + T (MAE-Select); fixed-view baselines need only D_t.
         task: task id to generate the data from when ``data_dir`` is missing or empty.
-        episodes: number of episodes to generate (only with ``task``).
+        episodes: the demonstrations used: the first ``episodes`` usable episodes of ``data_dir``
+            by file name (a warning says so when the folder holds more); ``None`` uses all. Fewer
+            present is an error without ``task``; with ``task`` the missing ones are generated
+            (``None``: :data:`DEFAULT_EPISODES` into an empty folder).
         collect_seed: first seed of the generated episodes.
         collect_workers: processes ``collect`` renders with.
         cache: ``auto`` | ``ram`` | ``none`` (see module docstring).
@@ -112,7 +119,7 @@ class ChunkDataModule(pl.LightningDataModule):
         split_seed: int = 0,
         pairs: bool = True,
         task: str | None = None,
-        episodes: int = 50,
+        episodes: int | None = None,
         collect_seed: int = 0,
         collect_workers: int = 2,
         cache: str = "auto",
@@ -132,7 +139,9 @@ class ChunkDataModule(pl.LightningDataModule):
         for name, value, low in (("chunk_size", chunk_size, 1), ("image_size", image_size, 1),
                                  ("batch_size", batch_size, 1), ("num_workers", num_workers, 0),
                                  ("episodes", episodes, 1), ("collect_workers", collect_workers, 1)):
-            if not isinstance(value, int) or value < low:
+            if name == "episodes" and value is None:
+                continue
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
                 raise ValueError(f"{name} must be an integer >= {low}; got {value!r}")
         if crop_size is not None and not (isinstance(crop_size, int) and 1 <= crop_size <= image_size):
             raise ValueError(
@@ -185,9 +194,10 @@ class ChunkDataModule(pl.LightningDataModule):
     def prepare_data(self) -> None:
         """Generate the episodes with the scripted expert when needed, then validate them.
 
-        Collection runs when ``task`` is set and ``data_dir`` is missing, holds no ``*.hdf5``, or
-        holds a collection that was interrupted (``meta.json`` has ``complete: false``; ``collect``
-        resumes it). Without ``task`` a missing or empty directory is an error.
+        Collection runs when ``task`` is set and ``data_dir`` is missing, holds no ``*.hdf5``, holds
+        fewer than ``episodes``, or holds a collection that was interrupted (``meta.json`` has
+        ``complete: false``; ``collect`` resumes or extends it). Without ``task`` a missing or empty
+        directory is an error.
         """
         reason = self._collection_needed()
         if reason == "interrupted" and self.task is None:
@@ -199,11 +209,12 @@ class ChunkDataModule(pl.LightningDataModule):
             # Imported here: the sim side (MuJoCo, rendering) is only needed to generate data.
             from maeselect.sim.collect import collect
 
-            log.info("generating %d %s episodes into %s", self.episodes, self.task, self.data_dir)
+            wanted = self.episodes if self.episodes is not None else DEFAULT_EPISODES
+            log.info("generating %d %s episodes into %s", wanted, self.task, self.data_dir)
             collect(
                 self.task,
                 self.data_dir,
-                self.episodes,
+                wanted,
                 cameras=self.cameras,
                 image_size=self.image_size,
                 seed=self.collect_seed,
@@ -336,17 +347,39 @@ class ChunkDataModule(pl.LightningDataModule):
             return "empty"
         if read_meta(self.data_dir).get("complete") is False:
             return "interrupted"
+        wanted = self.episodes
+        if self.task is not None and wanted is not None and len(list_episodes(self.data_dir)) < wanted:
+            return "short"
         return None
 
     def _scan(self) -> list[EpisodeInfo]:
         if self.episode_infos is None:
             if not self.data_dir.is_dir():
                 raise DatasetError(self._no_data_message())
-            self.episode_infos = scan_episodes(
+            infos = scan_episodes(
                 self.data_dir, self.cameras, 2 * self.chunk_size, skip_bad=self.skip_bad_episodes,
                 progress=True,
             )
+            self.episode_infos = self._first_episodes(infos)
         return self.episode_infos
+
+    def _first_episodes(self, infos: list[EpisodeInfo]) -> list[EpisodeInfo]:
+        """The first ``episodes`` of ``infos`` (all with ``None``); fewer is bad input."""
+        if self.episodes is None or len(infos) == self.episodes:
+            return infos
+        if len(infos) < self.episodes:
+            usable = " usable" if self.skip_bad_episodes else ""
+            fix = ("set data.init_args.task to generate the rest" if self.task is None else
+                   "rerun so prepare_data() collects the rest, or point data_dir at a complete collection")
+            raise DatasetError(
+                f"data_dir {self.data_dir} holds {len(infos)}{usable} episode(s) but "
+                f"data.init_args.episodes = {self.episodes}; lower episodes (null uses all), {fix}"
+            )
+        warnings.warn(
+            f"{self.data_dir} holds {len(infos)} episodes; training on the first {self.episodes} by file "
+            f"name (data.init_args.episodes = {self.episodes}; null uses all of them)", stacklevel=3,
+        )
+        return infos[: self.episodes]
 
     def _no_data_message(self) -> str:
         state = "does not exist" if not self.data_dir.exists() else "contains no *.hdf5 episode files"

@@ -8,7 +8,7 @@ import lightning.pytorch as pl
 import pytest
 import torch
 
-from maeselect.data import ChunkDataModule
+from maeselect.data import ChunkDataModule, DatasetError
 from maeselect.normalize import Normalizer
 
 
@@ -107,3 +107,32 @@ def test_prepare_data_resumes_an_interrupted_collection(tmp_path):
     dm = ChunkDataModule(str(data), ["top", "left"], episodes=2, **args)
     dm.prepare_data()
     assert len(dm.episode_paths) == 2 and json.loads((data / "meta.json").read_text())["complete"] is True
+    # A complete but shorter collection is extended to the episodes asked for, keeping what is there.
+    before = {p.name: p.stat().st_mtime_ns for p in data.glob("*.hdf5")}
+    more = ChunkDataModule(str(data), ["top", "left"], episodes=3, **args)
+    more.prepare_data()
+    assert len(more.episode_paths) == 3 and json.loads((data / "meta.json").read_text())["complete"] is True
+    assert all(p.stat().st_mtime_ns == before[p.name] for p in data.glob("*.hdf5") if p.name in before)
+
+
+def test_episodes_keeps_the_first_n_and_refuses_too_few(tmp_path, episodes):
+    """``episodes`` is the number of demonstrations trained on, not only the number generated."""
+    data = episodes.write_dataset(tmp_path / "data", [10, 12, 9, 11, 10])
+    args = dict(chunk_size=3, image_size=16, batch_size=4, num_workers=0, val_fraction=0.5)
+    dm = ChunkDataModule(str(data), ["top", "left"], episodes=2, **args)
+    with pytest.warns(UserWarning, match="holds 5 episodes; training on the first 2"):
+        dm.setup("fit")
+    assert [p.name for p in dm.episode_paths] == ["episode_000000.hdf5", "episode_000001.hdf5"]
+    assert sorted(dm.train_ids + dm.val_ids) == [0, 1]
+    assert len(dm.train_set) + len(dm.val_set) == (10 - 3) + (12 - 3)  # pairs: t + T < L
+    stats_files = json.loads((data / "stats.json").read_text())["key"]["train_episodes"]
+    assert [f[0] for f in stats_files] == [dm.episode_paths[i].name for i in dm.train_ids]
+
+    everything = ChunkDataModule(str(data), ["top", "left"], **args)  # episodes: null = all of them
+    everything.setup("fit")
+    assert len(everything.episode_paths) == 5
+
+    with pytest.raises(DatasetError, match=r"holds 5 episode\(s\) but data.init_args.episodes = 6.*task"):
+        ChunkDataModule(str(data), ["top", "left"], episodes=6, **args).setup("fit")
+    with pytest.raises(ValueError, match="episodes must be an integer >= 1"):
+        ChunkDataModule(str(data), ["top", "left"], episodes=0, **args)
