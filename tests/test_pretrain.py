@@ -280,6 +280,7 @@ def test_cpu_overlay_trains_through_lightning_cli(dataset, tmp_path):
     overrides = {
         "data.init_args.data_dir": str(dataset),
         "data.init_args.task": "null",
+        "data.init_args.episodes": "null",  # all 4 (the overlay's 6 would be too many: an error)
         "data.init_args.image_size": "32",
         "data.init_args.crop_size": "null",
         "data.init_args.chunk_size": "4",
