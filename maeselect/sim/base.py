@@ -4,13 +4,16 @@ A task owns one MuJoCo model/data pair driven by absolute joint-position actions
 initial state comes only from the seed passed to :meth:`Task.reset`. Rendering uses one
 ``mujoco.Renderer`` per image size and one reused ``MjvCamera`` per camera, with shadows,
 reflections and anti-aliasing off (the software renderer is 10-20x slower with them on), and
-renders only the cameras asked for.
+renders only the cameras asked for. GL contexts are freed at interpreter exit even when nobody calls
+:meth:`Task.close` (see :meth:`Renderer._renderer`).
 """
 
 from __future__ import annotations
 
 import abc
+import atexit
 import os
+import weakref
 from dataclasses import dataclass
 
 import maeselect  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
@@ -64,6 +67,7 @@ class Renderer:
         self._cameras: dict[str, mujoco.MjvCamera] = {}
         self.renders = 0
         """Number of camera frames rendered since construction (evaluation counts these)."""
+        self._closes_at_exit = False
 
     def _renderer(self, height: int, width: int) -> mujoco.Renderer:
         key = (height, width)
@@ -76,6 +80,14 @@ class Renderer:
             for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION):
                 r.scene.flags[flag] = False
             self._renderers[key] = r
+            if not self._closes_at_exit:
+                # mujoco terminates the EGL display in an atexit handler registered with the first
+                # context; ours runs before it (LIFO) and frees the contexts, which would otherwise be
+                # garbage-collected on a dead display and print EGLError tracebacks at the exit of any
+                # script that never closed its task.
+                ref = weakref.ref(self)
+                atexit.register(lambda: (renderer := ref()) is not None and renderer.close())
+                self._closes_at_exit = True
         return self._renderers[key]
 
     def _camera(self, name: str) -> mujoco.MjvCamera:

@@ -22,7 +22,6 @@ surplus episode is produced. A folder collected with other settings is refused.
 from __future__ import annotations
 
 import argparse
-import atexit
 import concurrent.futures as cf
 import fcntl
 import importlib
@@ -151,7 +150,7 @@ def _init_worker(config: _Config, in_process: bool = False) -> None:
         os.environ["MAESELECT_SKIP_TRITON_PRELOAD"] = "1"  # a worker only renders: no torch, no triton
     module, name = config.task_spec.split(":")
     task = getattr(importlib.import_module(module), name)()
-    _WORKER.update(config=config, task=task, in_process=in_process, closer=False)
+    _WORKER.update(config=config, task=task, in_process=in_process)
 
 
 def _run_seed(seed: int) -> EpisodeResult:
@@ -160,11 +159,6 @@ def _run_seed(seed: int) -> EpisodeResult:
     task: Task = _WORKER["task"]
     t0 = time.perf_counter()
     episode, reason = record_episode(task, seed, config.cameras, config.image_size)
-    if not _WORKER["in_process"] and not _WORKER["closer"]:
-        # Registered after the first render, so it runs before mujoco's own atexit eglTerminate (LIFO);
-        # otherwise the GL contexts are freed on a terminated display and print errors at exit.
-        atexit.register(task.close)
-        _WORKER["closer"] = True
     tmp = None
     if reason is None or config.keep_failed:
         final = episode_io.episode_path(config.out_dir, seed)

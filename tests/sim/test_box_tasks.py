@@ -241,3 +241,25 @@ def test_top_camera_cannot_see_box_in_cabinet_left_can(cabinet):
     assert on_table_top > 0.002
     assert inside_top < 0.05 * on_table_top
     assert inside_left > 0.001
+
+
+def test_a_script_that_never_closes_its_task_exits_without_gl_errors(tmp_path):
+    """Users' notebooks and scripts rarely call close(); their exit must not print EGLError tracebacks."""
+    import os
+    import subprocess
+    import sys
+
+    script = tmp_path / "render_and_exit.py"
+    script.write_text(
+        "from maeselect.sim.registry import make\n"
+        "task = make('box_in_bin')\n"
+        "obs = task.reset(seed=0, cameras=['top', 'left'], size=32)\n"
+        "assert obs['images']['top'].shape == (32, 32, 3)\n"
+        "print('rendered', task.renderer.renders)\n"
+    )
+    root = os.path.dirname(os.path.dirname(maeselect.__file__))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]))
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120, env=env)
+    assert done.returncode == 0, done.stderr
+    assert "rendered 2" in done.stdout
+    assert "Error" not in done.stderr and "Exception ignored" not in done.stderr, done.stderr
