@@ -332,6 +332,23 @@ def steps_of(ckpt: Path) -> int:
     return int(torch.load(ckpt, map_location="cpu", weights_only=False).get("global_step", 0))
 
 
+def final_val_l1(run_dir: Path) -> float | None:
+    """The last epoch's validation chunk L1 (``val/action_l1``, physical units) of a run's CSV log.
+
+    Reported next to the success rate because the two disagree: offline error does not rank the rows
+    the way closed-loop success does.
+    """
+    import csv
+
+    value = None
+    for log in sorted(run_dir.rglob("metrics.csv")):
+        with open(log, newline="") as f:
+            for rec in csv.DictReader(f):
+                if rec.get("val/action_l1"):
+                    value = round(float(rec["val/action_l1"]), 5)
+    return value
+
+
 def run_row(task: str, row: Row, work: Path, s: dict, mae: dict | None, threads: int) -> dict:
     run_dir = work / "runs" / row.key
     if run_dir.exists():  # an interrupted row starts over: its settings are the same, its state is not
@@ -385,6 +402,7 @@ def run_row(task: str, row: Row, work: Path, s: dict, mae: dict | None, threads:
         "eval_wall_s": round(eval_s, 1),
         "steps": steps,
         "epochs": epochs,
+        "val_action_l1": final_val_l1(run_dir),
         "threads": threads,
         "eval_seeds": [ev["seed"], ev["seed"] + ev["episodes"] - 1],
         "command": shlex.join(["python", *[a.replace(str(ROOT) + "/", "") for a in cmd[1:]]]),
@@ -422,6 +440,10 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
     )
     results.setdefault("rows", {})
     results["settings"] = settings = settings_digest(s)
+    filled = False
+    for key, r in results["rows"].items():  # rows finished before the column existed
+        if "val_action_l1" not in r and (v := final_val_l1(work / "runs" / key)) is not None:
+            r["val_action_l1"], filled = v, True
     todo = [r for r in rows if results["rows"].get(r.key, {}).get("settings") != settings]
     # Longest first (MAE-Select trains two chunks and the selector; two views cost more than one):
     # with rows side by side this finishes the table soonest, and the longest row is never left last.
@@ -438,6 +460,8 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
         results["collect"] = collect(task, work, s, threads * jobs)
         if any(uses_mae(r) for r in todo):
             results["mae"] = pretrain(task, work, s, threads * jobs)
+        atomic_json(path, results)
+    elif filled:
         atomic_json(path, results)
     t_start = time.perf_counter()
 
@@ -557,15 +581,18 @@ def benchmarks_md() -> str:
                 "",
             ]
         out += [
-            "| row | success | reached stages | train min | steps (epochs) | eval s | threads | commit |",
-            "|---|---|---|---|---|---|---|---|",
+            "| row | success | reached stages | val L1 | train min | steps (epochs) | eval s | threads "
+            "| commit |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
         for key, r in d["rows"].items():
             stages = ", ".join(f"{k} {v:.0%}" for k, v in r["stage_fractions"].items())
             if r.get("settings") != d.get("settings"):
                 stages += " (other settings: not in the tables above)"
+            l1 = r.get("val_action_l1")
             out.append(
-                f"| `{key}` | {pct(r)} | {stages} | {r['train_wall_s'] / 60:.1f} | "
+                f"| `{key}` | {pct(r)} | {stages} | {'-' if l1 is None else f'{l1:.4f}'} | "
+                f"{r['train_wall_s'] / 60:.1f} | "
                 f"{r['steps']} ({r['epochs']}) | {r['eval_wall_s']:.0f} | {r['threads']} | {r['commit']} |"
             )
         sel = [(k, r) for k, r in d["rows"].items() if r["views"] == "select"]

@@ -66,6 +66,7 @@ def test_rows_train_evaluate_resume_and_report(toy):
         assert 0 <= lo <= r["success_rate"] <= hi <= 1
         assert r["steps"] == 4 and r["epochs"] == 2  # 2 epochs of 2 batches: the whole budget ran
         assert r["train_wall_s"] > 0 and r["eval_wall_s"] > 0 and r["command"].startswith("python cli.py fit")
+        assert r["val_action_l1"] > 0  # the last validation chunk L1, read from the row's CSV log
         assert (toy / "work" / "pick_up_cup" / "eval" / key / "eval.json").exists()
     assert rows["dp_front"]["views"] == ["front"] and "views=[front]" in rows["dp_front"]["command"]
     assert '"spatial": "softmax"' in rows["dp_front"]["command"]  # the size's ResNet for diffusion rows
@@ -79,10 +80,17 @@ def test_rows_train_evaluate_resume_and_report(toy):
     md = (toy / "B.md").read_text()
     assert "## Table 1" in md and "| Diffusion Policy |" in md and "| MAE-Select |" in md
     assert "pick_up_cup front" in md and "views chosen per task phase" in md
+    assert f"| {rows['dp_front']['val_action_l1']:.4f} |" in md
 
     # Resume: finished rows with the same settings are not run again.
     again = run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")
     assert again["rows"] == rows
+    # A row stored before the val L1 column existed gets it from its CSV log, without retraining.
+    path = toy / "results" / "repro_pick_up_cup.json"
+    stored = json.loads(path.read_text())
+    del stored["rows"]["dp_front"]["val_action_l1"]
+    path.write_text(json.dumps(stored))
+    assert run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")["rows"] == rows
 
     # A changed size reruns the rows it touches.
     TOY2 = json.loads(json.dumps(TOY))
