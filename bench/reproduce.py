@@ -574,6 +574,10 @@ def benchmarks_md() -> str:
             f"({d.get('collect', {}).get('collect_wall_s', '?')} s). Host: {d['host']}.",
             "",
         ]
+        png = stages_png(d)
+        if png is not None:
+            link = png.relative_to(ROOT) if png.is_relative_to(ROOT) else png
+            out += [f"![stages reached per row]({link})", ""]
         if d.get("mae"):
             out += [
                 "MV-MAE pretraining (stage 0, shared by every MAE row): "
@@ -623,6 +627,38 @@ def benchmarks_md() -> str:
             out.append(f"- `{key}`: `{r['command']}`")
         out.append("")
     return "\n".join(out) + "\n"
+
+
+def stages_png(d: dict) -> Path | None:
+    """Bar chart of how far each current row of a task got: the fraction of the evaluation episodes
+    that reached each reward stage (the last stage is the success rate), ``repro_<task>_stages.png``.
+    """
+    rows = dict(sorted(current(d).items(), key=lambda kv: (kv[1]["views"] == "select", kv[0])))
+    if not rows:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    stages = list(next(iter(rows.values()))["stage_fractions"])
+    fig, ax = plt.subplots(figsize=(2.4 + 0.9 * len(rows), 3.2))
+    width = 0.8 / len(stages)
+    for i, stage in enumerate(stages):
+        ax.bar([k + (i - (len(stages) - 1) / 2) * width for k in range(len(rows))],
+               [r["stage_fractions"].get(stage, 0.0) for r in rows.values()], width, label=stage)
+    ax.set_xticks(range(len(rows)), list(rows), rotation=30, ha="right", fontsize=8)
+    ax.set_ylim(0, 1)
+    ax.set_ylabel(f"fraction of {next(iter(rows.values()))['n_episodes']} episodes")
+    ax.set_title(f"{d['task']}: stages reached per row", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    fig.tight_layout()
+    out = RESULTS / f"repro_{d['task']}_stages.png"
+    tmp = out.with_name(f".{out.name}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, out)
+    return out
 
 
 def write_benchmarks(path: Path) -> Path:

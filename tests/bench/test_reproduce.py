@@ -81,6 +81,7 @@ def test_rows_train_evaluate_resume_and_report(toy):
     assert "## Table 1" in md and "| Diffusion Policy |" in md and "| MAE-Select |" in md
     assert "pick_up_cup front" in md and "views chosen per task phase" in md
     assert f"| {rows['dp_front']['val_action_l1']:.4f} |" in md
+    assert (toy / "results" / "repro_pick_up_cup_stages.png").stat().st_size > 0 and "_stages.png)" in md
 
     # Resume: finished rows with the same settings are not run again.
     again = run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")
