@@ -526,11 +526,14 @@ def table_md(table: str, results: list[dict]) -> list[str]:
                 cols.append((d["task"], c))
     if not cols:
         return []
-    labels = []
+    labels, selecting = [], set()
     for d in results:
         for r in d["rows"].values():
             if in_table(r, table) and r["label"] not in labels:
                 labels.append(r["label"])
+            if r["views"] == "select":
+                selecting.add(r["label"])
+    labels.sort(key=lambda label: label in selecting)  # the paper's order: fixed-view baselines first
     lines = ["| method | " + " | ".join(f"{t} {c}" for t, c in cols) + " |", "|---" * (len(cols) + 1) + "|"]
     by = {(d["task"], r["label"], r["column"]): r for d in results for r in d["rows"].values()}
     for label in labels:

@@ -79,6 +79,7 @@ def test_rows_train_evaluate_resume_and_report(toy):
 
     md = (toy / "B.md").read_text()
     assert "## Table 1" in md and "| Diffusion Policy |" in md and "| MAE-Select |" in md
+    assert md.index("| Diffusion Policy |") < md.index("| MAE-Select |")  # fixed views first, always
     assert "pick_up_cup front" in md and "views chosen per task phase" in md
     assert f"| {rows['dp_front']['val_action_l1']:.4f} |" in md
     assert (toy / "results" / "repro_pick_up_cup_stages.png").stat().st_size > 0 and "_stages.png)" in md
