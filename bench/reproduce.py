@@ -221,7 +221,12 @@ def overlay_file(work: Path, name: str, content: dict) -> Path:
 
 
 def collect(task: str, work: Path, s: dict, threads: int) -> dict:
+    """Collect the demonstrations (``collect`` itself checks an existing folder's settings and extends
+    or resumes it); ``already_present`` says the folder held them all before the call."""
     data = work / "data"
+    meta = data / "meta.json"
+    m = json.loads(meta.read_text()) if meta.exists() else {}
+    present = bool(m.get("complete")) and int(m.get("num_episodes", 0)) >= s["episodes"]
     t = run_logged(
         [
             sys.executable,
@@ -243,7 +248,7 @@ def collect(task: str, work: Path, s: dict, threads: int) -> dict:
         work,
         threads,
     )
-    return {"data_dir": str(data), "collect_wall_s": round(t, 1)}
+    return {"data_dir": str(data), "collect_wall_s": round(t, 1), "already_present": present}
 
 
 def pretrain(task: str, work: Path, s: dict, threads: int) -> dict:
@@ -457,7 +462,10 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
     if todo:
         # written once, before rows run side by side: no child can read it half-written
         overlay_file(work, "policy_size", s["policy"])
-        results["collect"] = collect(task, work, s, threads * jobs)
+        got = collect(task, work, s, threads * jobs)
+        # keep the wall time of the call that collected, not of a later one that found the data there
+        if not (got["already_present"] and results.get("collect", {}).get("data_dir") == got["data_dir"]):
+            results["collect"] = got
         if any(uses_mae(r) for r in todo):
             results["mae"] = pretrain(task, work, s, threads * jobs)
         atomic_json(path, results)

@@ -100,6 +100,8 @@ def test_rows_train_evaluate_resume_and_report(toy):
     reproduce.SIZE_FILE.write_text(yaml.safe_dump(TOY2))
     third = run(toy, "--task", "pick_up_cup", "--rows", "dp_front")
     assert third["rows"]["dp_front"]["n_episodes"] == 3
+    # The collecting call's wall time is kept, not that of a later call that found the data there.
+    assert third["collect"] == res["collect"] and not res["collect"]["already_present"]
     assert third["rows"]["mae_select"]["settings"] != third["rows"]["dp_front"]["settings"]
     assert "other settings" in (toy / "B.md").read_text()  # a stale row is flagged, not mixed in
 
