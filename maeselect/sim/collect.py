@@ -150,7 +150,7 @@ def _init_worker(config: _Config, in_process: bool = False) -> None:
         os.environ["MAESELECT_SKIP_TRITON_PRELOAD"] = "1"  # a worker only renders: no torch, no triton
     module, name = config.task_spec.split(":")
     task = getattr(importlib.import_module(module), name)()
-    _WORKER.update(config=config, task=task, in_process=in_process)
+    _WORKER.update(config=config, task=task)
 
 
 def _run_seed(seed: int) -> EpisodeResult:
