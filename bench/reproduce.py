@@ -551,9 +551,8 @@ def table_md(table: str, results: list[dict]) -> list[str]:
     return lines
 
 
-def benchmarks_md() -> str:
-    results = [json.loads(p.read_text()) for p in sorted(RESULTS.glob("repro_*.json"))]
-    results = [d for d in results if d.get("rows")]
+def benchmarks_md(results: list[dict], charts: dict[str, Path | None]) -> str:
+    """The Markdown of every results file (``charts``: task -> its stages chart, drawn beforehand)."""
     out = [
         "# BENCHMARKS: the paper's comparison at CPU scale",
         "",
@@ -585,7 +584,7 @@ def benchmarks_md() -> str:
             f"({d.get('collect', {}).get('collect_wall_s', '?')} s). Host: {d['host']}.",
             "",
         ]
-        png = stages_png(d)
+        png = charts.get(d["task"])
         if png is not None:
             link = png.relative_to(ROOT) if png.is_relative_to(ROOT) else png
             out += [f"![stages reached per row]({link})", ""]
@@ -674,7 +673,10 @@ def stages_png(d: dict) -> Path | None:
 
 def write_benchmarks(path: Path) -> Path:
     tmp = path.with_name(".BENCHMARKS.md.tmp")
-    tmp.write_text(benchmarks_md())
+    results = [json.loads(p.read_text()) for p in sorted(RESULTS.glob("repro_*.json"))]
+    results = [d for d in results if d.get("rows")]
+    charts = {d["task"]: stages_png(d) for d in results}
+    tmp.write_text(benchmarks_md(results, charts))
     os.replace(tmp, path)
     return path
 
