@@ -2,7 +2,8 @@
 # Policy, ACT, MAE-Diffusion; never MAE-Select): see "How the CPU size was chosen" in BENCHMARKS.md.
 # Every policy row gets configs/<task>_<method>.yaml + configs/cpu.yaml + `policy` below (+ `resnet`
 # for the ResNet rows, + `selector` for MAE-Select); the stage-0 MV-MAE gets
-# configs/mae/<task>.yaml + configs/mae/cpu.yaml + `mae` below. Editing this file reruns the rows.
+# configs/mae/<task>.yaml + configs/mae/cpu.yaml + `mae` below. Editing a part reruns the rows
+# that read it (`mae`: the MAE rows and MAE-Select; `resnet`: the ResNet baselines; `selector`: MAE-Select).
 episodes: 50              # demonstrations, seeds 0..49 (the paper's 50)
 collect_image_size: 72    # frames stored at the training image size (no resize)
 jobs: 2                   # rows trained side by side, 1 thread each on 2 cores
@@ -17,7 +18,7 @@ resnet:
   diffusion: {out_dim: 64, spatial: softmax, num_keypoints: 32, stages: 2}
   act: {out_dim: 64, spatial: tokens, stages: 2}
 mae:
-  trainer: {max_epochs: 4, limit_train_batches: null, limit_val_batches: 4}
+  trainer: {max_epochs: 20, limit_train_batches: null, limit_val_batches: 4}
   data:
     init_args: {image_size: 72, crop_size: 64, batch_size: 32, num_workers: 0}
 selector: {hidden: 64, heads: 4, depth: 2}   # the selector at the CPU MV-MAE's width

@@ -161,11 +161,40 @@ def digest(obj) -> str:
 
 
 SETTINGS = ("policy", "mae", "eval", "episodes", "selector", "resnet")
-"""The parts of the size file a row's result depends on (``jobs`` and paths do not count)."""
+"""The parts of the size file a row's result can depend on (``jobs`` and paths do not count)."""
 
 
 def settings_digest(s: dict) -> str:
+    """Digest of every part of the size file: how rows were stored before they had their own."""
     return digest({k: s.get(k) for k in SETTINGS})
+
+
+def row_settings(method: str, views, s: dict) -> str:
+    """Digest of the parts of size ``s`` that a row of ``method`` and ``views`` depends on.
+
+    A ResNet row does not read the MV-MAE's pretraining or the selector; an MAE row does not read the
+    ResNet; only MAE-Select (``views`` None, or ``"select"`` as stored) reads the selector. Changing
+    the stage-0 epochs therefore reruns the MAE rows and keeps the ResNet baselines.
+    """
+    keys = ["policy", "eval", "episodes", "mae" if method.startswith("mae") else "resnet"]
+    if views is None or views == "select":
+        keys.append("selector")
+    return digest({k: s.get(k) for k in keys})
+
+
+def give_rows_own_settings(results: dict) -> bool:
+    """Rows stored under the whole-file digest get their own (:func:`row_settings`) of the size they
+    ran with, so a later change to a part they do not read keeps them; True if any row changed."""
+    changed = False
+    for r in results.get("rows", {}).values():
+        if "size" in results and r.get("settings") == settings_digest(results["size"]):
+            r["settings"], changed = row_settings(r["method"], r["views"], results["size"]), True
+    return changed
+
+
+def row_is_current(r: dict, s: dict) -> bool:
+    """Whether stored row ``r`` was run with the parts of size ``s`` it depends on."""
+    return r.get("settings") == row_settings(r["method"], r["views"], s)
 
 
 def commit() -> str:
@@ -436,6 +465,7 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
     work.mkdir(parents=True, exist_ok=True)
     path = RESULTS / f"repro_{task}.json"
     results = json.loads(path.read_text()) if path.exists() and not fresh else {}
+    migrated = give_rows_own_settings(results)
     results.update(
         task=task,
         cameras=p.cameras,
@@ -444,12 +474,16 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
         host=f"{platform.node()} ({os.cpu_count()} cores)",
     )
     results.setdefault("rows", {})
-    results["settings"] = settings = settings_digest(s)
-    filled = False
+    results["settings"] = settings_digest(s)
+    filled = migrated
     for key, r in results["rows"].items():  # rows finished before the column existed
         if "val_action_l1" not in r and (v := final_val_l1(work / "runs" / key)) is not None:
             r["val_action_l1"], filled = v, True
-    todo = [r for r in rows if results["rows"].get(r.key, {}).get("settings") != settings]
+
+    def wanted(r: Row) -> str:
+        return row_settings(r.method, r.views, s)
+
+    todo = [r for r in rows if results["rows"].get(r.key, {}).get("settings") != wanted(r)]
     # Longest first (MAE-Select trains two chunks and the selector; two views cost more than one):
     # with rows side by side this finishes the table soonest, and the longest row is never left last.
     todo.sort(key=lambda r: (r.views is not None, -len(r.views or ())))
@@ -483,11 +517,11 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
         t0 = time.perf_counter()
         say(f"  start {r.key}")
         res = run_row(task, r, work, s, results.get("mae"), threads)
-        res["settings"] = settings
+        res["settings"] = wanted(r)
         with lock:
             results["rows"][r.key] = res
             atomic_json(path, results)
-        done = sum(results["rows"].get(x.key, {}).get("settings") == settings for x in todo)
+        done = sum(results["rows"].get(x.key, {}).get("settings") == wanted(x) for x in todo)
         # wall time per finished row (rows side by side included) times the rows left
         left = (time.perf_counter() - t_start) / done * (len(todo) - done)
         say(
@@ -511,7 +545,7 @@ def pct(r: dict) -> str:
 
 def current(d: dict) -> dict:
     """The rows of one results file run with its latest settings (older ones are not compared)."""
-    return {k: r for k, r in d["rows"].items() if r.get("settings") == d.get("settings")}
+    return {k: r for k, r in d["rows"].items() if row_is_current(r, d["size"])}
 
 
 def in_table(r: dict, table: str) -> bool:
@@ -601,7 +635,7 @@ def benchmarks_md(results: list[dict], charts: dict[str, Path | None]) -> str:
         ]
         for key, r in d["rows"].items():
             stages = ", ".join(f"{k} {v:.0%}" for k, v in r["stage_fractions"].items())
-            if r.get("settings") != d.get("settings"):
+            if not row_is_current(r, d["size"]):
                 stages += " (other settings: not in the tables above)"
             l1 = r.get("val_action_l1")
             out.append(
@@ -655,8 +689,12 @@ def stages_png(d: dict) -> Path | None:
     fig, ax = plt.subplots(figsize=(2.4 + 0.9 * len(rows), 3.2))
     width = 0.8 / len(stages)
     for i, stage in enumerate(stages):
-        ax.bar([k + (i - (len(stages) - 1) / 2) * width for k in range(len(rows))],
-               [r["stage_fractions"].get(stage, 0.0) for r in rows.values()], width, label=stage)
+        ax.bar(
+            [k + (i - (len(stages) - 1) / 2) * width for k in range(len(rows))],
+            [r["stage_fractions"].get(stage, 0.0) for r in rows.values()],
+            width,
+            label=stage,
+        )
     ax.set_xticks(range(len(rows)), list(rows), rotation=30, ha="right", fontsize=8)
     ax.set_ylim(0, 1)
     ax.set_ylabel(f"fraction of {next(iter(rows.values()))['n_episodes']} episodes")
@@ -675,6 +713,8 @@ def write_benchmarks(path: Path) -> Path:
     tmp = path.with_name(".BENCHMARKS.md.tmp")
     results = [json.loads(p.read_text()) for p in sorted(RESULTS.glob("repro_*.json"))]
     results = [d for d in results if d.get("rows")]
+    for d in results:
+        give_rows_own_settings(d)
     charts = {d["task"]: stages_png(d) for d in results}
     tmp.write_text(benchmarks_md(results, charts))
     os.replace(tmp, path)

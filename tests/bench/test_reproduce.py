@@ -93,6 +93,12 @@ def test_rows_train_evaluate_resume_and_report(toy):
     del stored["rows"]["dp_front"]["val_action_l1"]
     path.write_text(json.dumps(stored))
     assert run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")["rows"] == rows
+    # Rows stored under the older whole-file digest are given their own digest, not run again.
+    stored = json.loads(path.read_text())
+    for r in stored["rows"].values():
+        r["settings"] = reproduce.settings_digest(stored["size"])
+    path.write_text(json.dumps(stored))
+    assert run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")["rows"] == rows
 
     # A changed size reruns the rows it touches.
     TOY2 = json.loads(json.dumps(TOY))
@@ -104,6 +110,20 @@ def test_rows_train_evaluate_resume_and_report(toy):
     assert third["collect"] == res["collect"] and not res["collect"]["already_present"]
     assert third["rows"]["mae_select"]["settings"] != third["rows"]["dp_front"]["settings"]
     assert "other settings" in (toy / "B.md").read_text()  # a stale row is flagged, not mixed in
+
+    # Longer MV-MAE pretraining touches only the MAE rows: the ResNet baseline is kept as it was.
+    TOY2["mae"]["trainer"]["max_epochs"] = 2
+    reproduce.SIZE_FILE.write_text(yaml.safe_dump(TOY2))
+    fourth = run(toy, "--task", "pick_up_cup", "--rows", "dp_front")
+    assert fourth["rows"]["dp_front"] == third["rows"]["dp_front"]
+    assert fourth["mae"] == third["mae"]  # nothing to run, so stage 0 was not redone either
+    TOY2["selector"]["depth"] = 2  # and the selector only MAE-Select
+    assert reproduce.row_settings("mae_act", ("front",), TOY2) == reproduce.row_settings(
+        "mae_act", ("front",), TOY2 | {"selector": {}}
+    )
+    assert reproduce.row_settings("mae_select", None, TOY2) != reproduce.row_settings(
+        "mae_select", None, TOY2 | {"selector": {}}
+    )
 
 
 def test_bad_task_and_rows_name_the_choices(toy):
