@@ -9,7 +9,9 @@ trainer:
   gradient_clip_val: 1.0
   callbacks:
   - class_path: lightning.pytorch.callbacks.ModelCheckpoint
-    init_args: {filename: '{epoch:04d}', every_n_epochs: 100, save_top_k: 3, monitor: epoch, mode: max, save_last: true}
+    init_args: {filename: '{epoch:04d}', every_n_epochs: 100, save_top_k: 3, monitor: epoch, mode: max}
+  - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+    init_args: {filename: last, every_n_epochs: 1, save_top_k: 1}
   - class_path: maeselect.eval.callback.EvalCallback
     init_args: {every_n_epochs: 100, episodes: 10}
 model:

@@ -5,8 +5,9 @@ Defaults every run gets unless its config says otherwise:
 - ``WandbLogger`` in offline mode, ``save_dir: runs``, ``project: maeselect`` (sync later with
   ``wandb sync runs/wandb/offline-run-*``);
 - (in the experiment configs, ``scripts/make_configs.py``) a ``ModelCheckpoint`` every 100 epochs
-  keeping the last three plus ``last.ckpt`` (the paper evaluates the best of the last three
-  checkpoints, saved 100 epochs apart), and the closed-loop evaluation callback;
+  keeping the last three (the paper evaluates the best of the last three checkpoints, saved 100
+  epochs apart), a second one rewriting ``last.ckpt`` after every epoch (so ``--ckpt_path last``
+  resumes a crashed run), and the closed-loop evaluation callback;
 - the config of each run saved beside its checkpoints, overwriting a stale one, so repeated runs
   never trip over an existing ``config.yaml``.
 

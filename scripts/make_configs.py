@@ -105,6 +105,15 @@ MVMAE_PAPER = dict(
 )
 
 
+LATEST = {
+    # last.ckpt after every epoch, so a crashed run resumes (--ckpt_path last) losing at most one.
+    # Not save_last on the callback above: Lightning 2.6 writes last.ckpt only when that callback
+    # saves, i.e. every 100 epochs.
+    "class_path": "lightning.pytorch.callbacks.ModelCheckpoint",
+    "init_args": {"filename": "last", "every_n_epochs": 1, "save_top_k": 1},
+}
+
+
 def trainer(task: str, method: str, epochs: int) -> dict:
     return {
         "max_epochs": epochs,
@@ -120,9 +129,9 @@ def trainer(task: str, method: str, epochs: int) -> dict:
                     "save_top_k": 3,
                     "monitor": "epoch",
                     "mode": "max",
-                    "save_last": True,
                 },
             },
+            LATEST,
             {
                 # Closed-loop success during training: loss does not predict it.
                 "class_path": "maeselect.eval.callback.EvalCallback",

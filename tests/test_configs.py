@@ -117,6 +117,51 @@ def test_decoder_swaps_by_one_config(bin72, tmp_path, monkeypatch):
     assert c.model.normalizer.mode == "meanstd"
 
 
+@pytest.mark.parametrize(
+    "config, ckpt_dir",
+    [("box_in_bin_act.yaml", "checkpoints"), ("mae/box_in_bin.yaml", "runs/mae/box_in_bin")],
+    ids=["policy", "mv_mae"],
+)
+def test_a_crashed_run_resumes_from_last_after_every_epoch(config, ckpt_dir, bin72, tmp_path, monkeypatch):
+    """The configs keep last.ckpt current each epoch (the policy's 100-epoch checkpoints would not,
+    nor the MV-MAE's best-val/loss one), so ``--ckpt_path last`` after a crash loses at most the
+    epoch it crashed in."""
+    import lightning as L
+    import torch
+
+    monkeypatch.chdir(tmp_path)
+
+    class Crash(L.Callback):
+        def on_train_epoch_start(self, trainer, pl_module):
+            if trainer.current_epoch == 2:
+                raise RuntimeError("power cut")
+
+    args = [
+        "--config",
+        str(CONFIGS / config),
+        "--config",
+        str(overlay(CONFIGS / config)),
+        "--trainer.max_epochs=3",
+        "--trainer.limit_train_batches=2",
+        "--trainer.limit_val_batches=1",
+        # the MV-MAE logs its learning rate, so it needs a logger (its checkpoints have a dirpath)
+        "--trainer.logger=false" if ckpt_dir == "checkpoints" else "--trainer.logger=CSVLogger",
+        f"--trainer.default_root_dir={tmp_path}",
+        f"--data.init_args.data_dir={bin72}",
+    ]
+    c = cli(args)  # instantiated only: the crash is added before fitting
+    c.trainer.callbacks.append(Crash())
+    with pytest.raises(RuntimeError, match="power cut"):
+        c.trainer.fit(c.model, datamodule=c.datamodule)
+    last = tmp_path / ckpt_dir / "last.ckpt"
+    saved = torch.load(last, map_location="cpu", weights_only=False)
+    assert (saved["epoch"], saved["global_step"]) == (1, 4)  # both finished epochs, 2 steps each
+    if config == "box_in_bin_act.yaml":
+        assert not [p.name for p in last.parent.glob("*.ckpt") if p != last]  # no 100-epoch save yet
+    done = cli(["fit", *args, "--ckpt_path=last"], run=True)
+    assert done.trainer.current_epoch == 3 and done.trainer.global_step == 6
+
+
 @pytest.mark.parametrize("path", MAE_CONFIGS, ids=lambda p: p.stem)
 def test_every_mae_config_runs_fast_dev_run(path, task_data, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # its ModelCheckpoint and logger write relative to the working directory

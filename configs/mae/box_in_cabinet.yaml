@@ -20,7 +20,14 @@ trainer:
         monitor: val/loss
         mode: min
         save_top_k: 1
-        save_last: true
+    # last.ckpt (what the joint stage loads) after every epoch: the final MV-MAE, and where
+    # --ckpt_path last resumes. save_last above would write it only when val/loss improves.
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        dirpath: runs/mae/box_in_cabinet
+        filename: last
+        every_n_epochs: 1
+        save_top_k: 1
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
       init_args:
         logging_interval: step
