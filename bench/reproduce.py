@@ -18,7 +18,9 @@ rows load one MV-MAE pretrained on the same demonstrations (stage 0, ``configs/m
 plus ``configs/mae/cpu.yaml`` plus the pretraining part of the same file).
 
 Results go to ``bench/results/repro_<task>.json`` after every row (atomically), so an interrupted
-run resumes where it stopped; a row whose settings changed is run again. ``BENCHMARKS.md`` is
+run resumes where it stopped; a row whose settings changed is run again. Calls with other ``--rows``
+of the same task may run side by side (one collects and pretrains while the others wait; none
+loses another's rows). ``BENCHMARKS.md`` is
 rebuilt from every ``repro_*.json`` at the end (or alone with ``--report``).
 
     .venv/bin/python bench/reproduce.py --task box_in_cabinet --tables table1      # ~1.5 h, 2 cores
@@ -32,6 +34,7 @@ Training runs go to ``repro/`` (ignored by git): ``repro/<task>/runs/<row>``, ev
 from __future__ import annotations
 
 import argparse
+import fcntl
 import hashlib
 import json
 import os
@@ -43,6 +46,7 @@ import sys
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -449,9 +453,31 @@ def run_row(task: str, row: Row, work: Path, s: dict, mae: dict | None, threads:
 
 
 def atomic_json(path: Path, obj) -> None:
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     tmp.write_text(json.dumps(obj, indent=1))
     os.replace(tmp, path)
+
+
+@contextmanager
+def locked(path: Path):
+    """An exclusive lock on ``path`` (a lock file) between reproduce calls on this machine."""
+    with open(path, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def save_results(path: Path, results: dict, mine: set[str]) -> None:
+    """Write ``results`` atomically without losing rows another reproduce call of the same task
+    stored meanwhile (calls with other ``--rows`` may run side by side): under a lock, the file's
+    rows are kept except the keys in ``mine`` (this call's); ``results["rows"]`` becomes the union."""
+    with locked(path.with_name(path.name + ".lock")):
+        disk = json.loads(path.read_text()).get("rows", {}) if path.exists() else {}
+        ours = results["rows"]
+        results["rows"] = {**disk, **{k: r for k, r in ours.items() if k in mine or k not in disk}}
+        atomic_json(path, results)
 
 
 def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | None, fresh: bool) -> Path:
@@ -475,10 +501,12 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
     )
     results.setdefault("rows", {})
     results["settings"] = settings_digest(s)
-    filled = migrated
+    # rows this call changes: the migrated and filled-in ones now, then the ones it runs
+    mine = set(results["rows"]) if migrated else set()
     for key, r in results["rows"].items():  # rows finished before the column existed
         if "val_action_l1" not in r and (v := final_val_l1(work / "runs" / key)) is not None:
-            r["val_action_l1"], filled = v, True
+            r["val_action_l1"] = v
+            mine.add(key)
 
     def wanted(r: Row) -> str:
         return row_settings(r.method, r.views, s)
@@ -493,18 +521,25 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
         f"({threads} thread(s) each); work in {work}",
         flush=True,
     )
+    if fresh:  # the only write that drops stored rows
+        atomic_json(path, results)
     if todo:
-        # written once, before rows run side by side: no child can read it half-written
-        overlay_file(work, "policy_size", s["policy"])
-        got = collect(task, work, s, threads * jobs)
-        # keep the wall time of the call that collected, not of a later one that found the data there
-        if not (got["already_present"] and results.get("collect", {}).get("data_dir") == got["data_dir"]):
-            results["collect"] = got
-        if any(uses_mae(r) for r in todo):
-            results["mae"] = pretrain(task, work, s, threads * jobs)
-        atomic_json(path, results)
-    elif filled:
-        atomic_json(path, results)
+        # One call at a time collects and pretrains; a second call started meanwhile waits, then
+        # finds both done. The overlay is written before rows run: no child reads it half-written.
+        with locked(work / "prepare.lock"):
+            if path.exists():  # what a call that held the lock before this one recorded
+                stored = json.loads(path.read_text())
+                results.update({k: stored[k] for k in ("collect", "mae") if k in stored})
+            overlay_file(work, "policy_size", s["policy"])
+            got = collect(task, work, s, threads * jobs)
+            # keep the wall time of the call that collected, not of a later one that found the data
+            if not (got["already_present"] and results.get("collect", {}).get("data_dir") == got["data_dir"]):
+                results["collect"] = got
+            if any(uses_mae(r) for r in todo):
+                results["mae"] = pretrain(task, work, s, threads * jobs)
+            save_results(path, results, mine)
+    elif mine:
+        save_results(path, results, mine)
     t_start = time.perf_counter()
 
     lock = threading.Lock()  # rows finish on worker threads: one writer of the JSON and stdout at a time
@@ -520,7 +555,8 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
         res["settings"] = wanted(r)
         with lock:
             results["rows"][r.key] = res
-            atomic_json(path, results)
+            mine.add(r.key)
+            save_results(path, results, mine)
         done = sum(results["rows"].get(x.key, {}).get("settings") == wanted(x) for x in todo)
         # wall time per finished row (rows side by side included) times the rows left
         left = (time.perf_counter() - t_start) / done * (len(todo) - done)

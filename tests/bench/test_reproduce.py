@@ -126,6 +126,22 @@ def test_rows_train_evaluate_resume_and_report(toy):
     )
 
 
+def test_two_calls_side_by_side_keep_both_rows(toy):
+    """Two reproduce calls on one task (other --rows) at once: the second waits while the first
+    collects, then both train, and neither's row is lost when the other writes the results file."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(2) as pool:
+        calls = [
+            pool.submit(run, toy, "--task", "pick_up_cup", "--rows", key) for key in ("dp_front", "dp_wrist")
+        ]
+        [c.result() for c in calls]
+    stored = json.loads((toy / "results" / "repro_pick_up_cup.json").read_text())
+    assert set(stored["rows"]) == {"dp_front", "dp_wrist"}
+    assert stored["collect"]["collect_wall_s"] > 0 and not stored["collect"]["already_present"]
+    assert "| Diffusion Policy | " in (toy / "B.md").read_text()
+
+
 def test_bad_task_and_rows_name_the_choices(toy):
     with pytest.raises(SystemExit, match="tasks: .*box_in_bin"):
         reproduce.main(["--task", "box_in_nowhere", "--work", str(toy / "w")])
