@@ -500,7 +500,7 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
         host=f"{platform.node()} ({os.cpu_count()} cores)",
     )
     results.setdefault("rows", {})
-    results["settings"] = settings_digest(s)
+    results.pop("settings", None)  # the file-wide digest: rows now carry their own (row_settings)
     # rows this call changes: the migrated and filled-in ones now, then the ones it runs
     mine = set(results["rows"]) if migrated else set()
     for key, r in results["rows"].items():  # rows finished before the column existed
