@@ -158,6 +158,42 @@ def test_diffusion_schedulers_match_the_paper_setting():
         DiffusionDecoder(D, S, A, T, num_inference_steps=0, **TINY["diffusion"])
 
 
+@pytest.mark.parametrize("prediction_type", ["epsilon", "sample"])
+def test_diffusion_samples_approach_the_trained_chunks(prediction_type):
+    """Both targets are read back correctly by DDIM: training on one batch brings samples to it.
+
+    Reading a sample-trained output as noise (or the reverse) sends DDIM elsewhere, and this fails.
+    """
+    torch.manual_seed(0)
+    model = DiffusionDecoder(D, S, A, T, prediction_type=prediction_type, **TINY["diffusion"])
+    assert model.train_scheduler.config.prediction_type == prediction_type
+    assert model.sample_scheduler.config.prediction_type == prediction_type
+    context, qpos, actions, _ = batch()
+    is_pad = torch.zeros(B, T, dtype=torch.bool)
+
+    def sample_error() -> float:
+        model.eval()
+        chunks = model.sample(context, qpos, generator=torch.Generator().manual_seed(5))
+        model.train()
+        return (chunks - actions).abs().mean().item()
+
+    before = sample_error()
+    optimiser = torch.optim.AdamW(model.parameters(), lr=2e-3)
+    # epsilon needs ~700 steps here (mean error 0.64 -> 0.15); sample is at 0.04 by 300.
+    for _ in range(700):
+        loss, _ = model.loss(context, qpos, actions, is_pad)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+    after = sample_error()
+    assert after < 0.5 * before, (prediction_type, before, after)
+
+
+def test_diffusion_rejects_an_unknown_prediction_type():
+    with pytest.raises(ValueError, match="prediction_type.*epsilon, sample.*'v_prediction'"):
+        DiffusionDecoder(D, S, A, T, prediction_type="v_prediction", **TINY["diffusion"])
+
+
 def test_act_kl_term_in_training():
     model = make("act").train()
     loss, logs = model.loss(*batch(), generator=torch.Generator().manual_seed(0))

@@ -4,6 +4,11 @@ Training: a diffusion step ``k ~ U{0..K-1}`` and noise ``eps ~ N(0, I)`` are dra
 chunk is noised by DDPM's forward process, and the denoiser predicts ``eps``:
 ``L_action = || eps - pi_theta(C_t, a^k, k) ||^2`` over the non-padded steps. Inference: DDIM from
 pure noise in ``num_inference_steps`` steps (deterministic, eta = 0).
+
+``prediction_type: sample`` swaps the target for the clean chunk itself,
+``|| a^0 - pi_theta(C_t, a^k, k) ||^2`` (the same schedulers, told to read the output as ``a^0``): an
+option for small training budgets, where regressing the chunk directly may be learned sooner. The
+paper (and Diffusion Policy) predict ``eps``, the default.
 """
 
 from __future__ import annotations
@@ -13,6 +18,9 @@ from diffusers import DDIMScheduler, DDPMScheduler
 from torch import nn
 
 from maeselect.models.decoders.base import ActionDecoder, masked_mean, randn, sinusoidal
+
+
+PREDICTION_TYPES = ("epsilon", "sample")
 
 
 class TransformerDenoiser(nn.Module):
@@ -106,6 +114,8 @@ class DiffusionDecoder(ActionDecoder):
         num_inference_steps: DDIM steps at sampling (10).
         beta_schedule: DDPM noise schedule (``squaredcos_cap_v2``).
         clip_sample: clip predicted clean chunks to [-1, 1].
+        prediction_type: what the denoiser predicts, ``epsilon`` (the noise, the paper's) or
+            ``sample`` (the clean chunk).
     """
 
     def __init__(
@@ -123,8 +133,14 @@ class DiffusionDecoder(ActionDecoder):
         num_inference_steps: int = 10,
         beta_schedule: str = "squaredcos_cap_v2",
         clip_sample: bool = True,
+        prediction_type: str = "epsilon",
     ):
         super().__init__(context_dim, state_dim, action_dim, chunk_size)
+        if prediction_type not in PREDICTION_TYPES:
+            raise ValueError(
+                f"prediction_type must be one of {', '.join(PREDICTION_TYPES)}; got {prediction_type!r}"
+            )
+        self.prediction_type = prediction_type
         if not 1 <= num_inference_steps <= num_train_steps:
             raise ValueError(
                 f"num_inference_steps must be in [1, num_train_steps={num_train_steps}]; "
@@ -140,7 +156,7 @@ class DiffusionDecoder(ActionDecoder):
             num_train_timesteps=num_train_steps,
             beta_schedule=beta_schedule,
             clip_sample=clip_sample,
-            prediction_type="epsilon",
+            prediction_type=prediction_type,
         )
         self.train_scheduler = DDPMScheduler(**schedule)
         self.sample_scheduler = DDIMScheduler(**schedule, set_alpha_to_one=True, steps_offset=0)
@@ -162,7 +178,8 @@ class DiffusionDecoder(ActionDecoder):
         k = torch.randint(0, self.num_train_steps, (b,), generator=generator, device=device).to(clean.device)
         noisy = self.train_scheduler.add_noise(clean, noise, k)
         pred = self.denoiser(noisy, k, self.denoiser.condition(context, qpos))
-        loss = masked_mean(((pred - noise) ** 2).mean(-1), is_pad)
+        target = noise if self.prediction_type == "epsilon" else clean
+        loss = masked_mean(((pred - target) ** 2).mean(-1), is_pad)
         return loss, {"mse": loss.detach()}
 
     @torch.no_grad()
@@ -184,8 +201,8 @@ class DiffusionDecoder(ActionDecoder):
         scheduler = self.sample_scheduler
         scheduler.set_timesteps(num_inference_steps or self.num_inference_steps)
         for k in scheduler.timesteps:
-            eps = self.denoiser(x, k.to(x.device).expand(b), cond)
-            x = scheduler.step(eps, int(k), x).prev_sample
+            out = self.denoiser(x, k.to(x.device).expand(b), cond)  # eps or a^0, as trained
+            x = scheduler.step(out, int(k), x).prev_sample
         return x
 
 
