@@ -19,7 +19,6 @@ from torch import nn
 
 from maeselect.models.decoders.base import ActionDecoder, masked_mean, randn, sinusoidal
 
-
 PREDICTION_TYPES = ("epsilon", "sample")
 
 
