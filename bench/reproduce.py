@@ -165,7 +165,7 @@ def digest(obj) -> str:
 
 
 SETTINGS = ("policy", "mae", "eval", "episodes", "selector", "resnet")
-"""The parts of the size file a row's result can depend on (``jobs`` and paths do not count)."""
+"""The parts of the size file that the whole-file digest (the first way rows were stored) read."""
 
 
 def settings_digest(s: dict) -> str:
@@ -173,32 +173,59 @@ def settings_digest(s: dict) -> str:
     return digest({k: s.get(k) for k in SETTINGS})
 
 
-def row_settings(method: str, views, s: dict) -> str:
-    """Digest of the parts of size ``s`` that a row of ``method`` and ``views`` depends on.
+def decoder_of(method: str, args=()) -> str:
+    """The action decoder a row trains: ``act`` (the ACT rows, or a row given
+    ``configs/decoders/act.yaml``) or ``diffusion`` (every other config's)."""
+    act = method in ("act", "mae_act") or "configs/decoders/act.yaml" in args
+    return "act" if act else "diffusion"
 
-    A ResNet row does not read the MV-MAE's pretraining or the selector; an MAE row does not read the
-    ResNet; only MAE-Select (``views`` None, or ``"select"`` as stored) reads the selector. Changing
-    the stage-0 epochs therefore reruns the MAE rows and keeps the ResNet baselines.
+
+def row_settings(method: str, views, s: dict, args=()) -> str:
+    """Digest of the parts of size ``s`` that a row of ``method``, ``views`` and extra ``args`` reads.
+
+    A ResNet row reads its own decoder family's ResNet only, not the MV-MAE's pretraining or the
+    selector; an MAE row does not read the ResNet; only MAE-Select (``views`` None, or ``"select"``
+    as stored) reads the selector; only diffusion rows read ``diffusion``. Changing the stage-0
+    epochs therefore reruns the MAE rows and keeps the ResNet baselines, and a diffusion setting
+    keeps the ACT rows.
     """
-    keys = ["policy", "eval", "episodes", "mae" if method.startswith("mae") else "resnet"]
+    parts = {k: s.get(k) for k in ("policy", "eval", "episodes")}
+    decoder = decoder_of(method, args)
+    if method.startswith("mae"):
+        parts["mae"] = s.get("mae")
+    else:
+        parts["resnet"] = (s.get("resnet") or {}).get(decoder)
     if views is None or views == "select":
+        parts["selector"] = s.get("selector")
+    if decoder == "diffusion" and s.get("diffusion"):
+        parts["diffusion"] = s["diffusion"]
+    return digest(parts)
+
+
+def older_digests(r: dict, s: dict) -> set[str]:
+    """The digests a row run with size ``s`` was stored under before :func:`row_settings`: the whole
+    file's, then (until the ``diffusion`` part) one that read the whole ``resnet`` part."""
+    keys = ["policy", "eval", "episodes", "mae" if r["method"].startswith("mae") else "resnet"]
+    if r["views"] is None or r["views"] == "select":
         keys.append("selector")
-    return digest({k: s.get(k) for k in keys})
+    return {settings_digest(s), digest({k: s.get(k) for k in keys})}
 
 
 def give_rows_own_settings(results: dict) -> bool:
-    """Rows stored under the whole-file digest get their own (:func:`row_settings`) of the size they
-    ran with, so a later change to a part they do not read keeps them; True if any row changed."""
+    """Rows stored under an older digest (:func:`older_digests`) of the size they ran with get the
+    current one, so a later change to a part they do not read keeps them; True if any row changed."""
     changed = False
+    size = results.get("size")
     for r in results.get("rows", {}).values():
-        if "size" in results and r.get("settings") == settings_digest(results["size"]):
-            r["settings"], changed = row_settings(r["method"], r["views"], results["size"]), True
+        now = row_settings(r["method"], r["views"], size, r.get("extra_args", ())) if size else None
+        if size and r.get("settings") != now and r.get("settings") in older_digests(r, size):
+            r["settings"], changed = now, True
     return changed
 
 
 def row_is_current(r: dict, s: dict) -> bool:
     """Whether stored row ``r`` was run with the parts of size ``s`` it depends on."""
-    return r.get("settings") == row_settings(r["method"], r["views"], s)
+    return r.get("settings") == row_settings(r["method"], r["views"], s, r.get("extra_args", ()))
 
 
 def commit() -> str:
@@ -356,8 +383,9 @@ def fit_args(task: str, row: Row, work: Path, s: dict, mae_ckpt: str | None) -> 
     if uses_mae(row):
         args.append(f"--model.init_args.mae_ckpt={mae_ckpt}")
     elif s.get("resnet"):  # the ResNet rows: each decoder family keeps its own kind of image tokens
-        family = "act" if row.method == "act" else "diffusion"
-        args.append("--model.init_args.resnet=" + json.dumps(s["resnet"][family]))
+        args.append("--model.init_args.resnet=" + json.dumps(s["resnet"][decoder_of(row.method, row.args)]))
+    if decoder_of(row.method, row.args) == "diffusion" and s.get("diffusion"):
+        args += [f"--model.init_args.decoder.init_args.{k}={v}" for k, v in s["diffusion"].items()]
     if row.method == "mae_select" and s.get("selector"):
         args += [f"--model.init_args.selector.init_args.{k}={v}" for k, v in s["selector"].items()]
     return args + extra
@@ -509,7 +537,7 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
             mine.add(key)
 
     def wanted(r: Row) -> str:
-        return row_settings(r.method, r.views, s)
+        return row_settings(r.method, r.views, s, r.args)
 
     todo = [r for r in rows if results["rows"].get(r.key, {}).get("settings") != wanted(r)]
     # Longest first (MAE-Select trains two chunks and the selector; two views cost more than one):

@@ -36,6 +36,7 @@ TOY = {
         "act": {"out_dim": 16, "spatial": "tokens", "stages": 2},
     },
     "selector": {"hidden": 16, "heads": 2, "depth": 1},
+    "diffusion": {"prediction_type": "sample"},
     "eval": {"episodes": 2, "seed": 100000},
 }
 
@@ -70,6 +71,8 @@ def test_rows_train_evaluate_resume_and_report(toy):
         assert (toy / "work" / "pick_up_cup" / "eval" / key / "eval.json").exists()
     assert rows["dp_front"]["views"] == ["front"] and "views=[front]" in rows["dp_front"]["command"]
     assert '"spatial": "softmax"' in rows["dp_front"]["command"]  # the size's ResNet for diffusion rows
+    for key in rows:  # and its decoder settings, for every diffusion row
+        assert "--model.init_args.decoder.init_args.prediction_type=sample" in rows[key]["command"]
     # MAE rows load the stage-0 MV-MAE trained on the same demonstrations.
     assert "mae_ckpt=" in rows["mae_select"]["command"] and Path(res["mae"]["ckpt"]).exists()
     # MAE-Select chose one camera a chunk; its choices are filed by task phase (8 chunks x 2 episodes).
@@ -93,12 +96,14 @@ def test_rows_train_evaluate_resume_and_report(toy):
     del stored["rows"]["dp_front"]["val_action_l1"]
     path.write_text(json.dumps(stored))
     assert run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")["rows"] == rows
-    # Rows stored under the older whole-file digest are given their own digest, not run again.
-    stored = json.loads(path.read_text())
-    for r in stored["rows"].values():
-        r["settings"] = reproduce.settings_digest(stored["size"])
-    path.write_text(json.dumps(stored))
-    assert run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")["rows"] == rows
+    # Rows stored under either older digest are given the current one, not run again.
+    for older in (0, 1):
+        stored = json.loads(path.read_text())
+        for r in stored["rows"].values():
+            r["settings"] = sorted(reproduce.older_digests(r, stored["size"]))[older]
+            assert not reproduce.row_is_current(r, stored["size"])
+        path.write_text(json.dumps(stored))
+        assert run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")["rows"] == rows
 
     # A changed size reruns the rows it touches.
     TOY2 = json.loads(json.dumps(TOY))
@@ -124,6 +129,17 @@ def test_rows_train_evaluate_resume_and_report(toy):
     assert reproduce.row_settings("mae_select", None, TOY2) != reproduce.row_settings(
         "mae_select", None, TOY2 | {"selector": {}}
     )
+    # The diffusion decoder's settings and ResNet touch only the diffusion rows: Table 2 is kept.
+    act = ("--config", "configs/decoders/act.yaml")
+    TOY3 = json.loads(json.dumps(TOY2))
+    TOY3["diffusion"] = {"prediction_type": "epsilon"}
+    TOY3["resnet"]["diffusion"]["spatial"] = "tokens"
+    act_rows = (("act", ("front",), ()), ("mae_act", ("front",), ()), ("mae_select", None, act))
+    for method, views, args in act_rows:
+        same = reproduce.row_settings(method, views, TOY2, args)
+        assert reproduce.row_settings(method, views, TOY3, args) == same
+    for method, views in (("dp", ("front",)), ("mae_diffusion", ("front",)), ("mae_select", None)):
+        assert reproduce.row_settings(method, views, TOY3) != reproduce.row_settings(method, views, TOY2)
 
 
 def test_two_calls_side_by_side_keep_both_rows(toy):
