@@ -617,8 +617,13 @@ def in_table(r: dict, table: str) -> bool:
     return r["table"] == table or (table == "table3" and r["label"] == "MAE-Diffusion")
 
 
-def table_md(table: str, results: list[dict]) -> list[str]:
-    """A paper-style table: one row label, one column per (task, view)."""
+def stages_cell(r: dict) -> str:
+    """The percentage of episodes that reached each stage of the task, in order (``100 / 62 / 8 / 0``)."""
+    return " / ".join(f"{100 * v:.0f}" for v in r["stage_fractions"].values())
+
+
+def table_md(table: str, results: list[dict], cell=pct) -> list[str]:
+    """A paper-style table: one row label, one column per (task, view); ``cell`` formats a row."""
     results = [{**d, "rows": current(d)} for d in results]
     cols = []
     for d in results:
@@ -643,7 +648,7 @@ def table_md(table: str, results: list[dict]) -> list[str]:
     lines = ["| method | " + " | ".join(f"{t} {c}" for t, c in cols) + " |", "|---" * (len(cols) + 1) + "|"]
     by = {(d["task"], r["label"], r["column"]): r for d in results for r in d["rows"].values()}
     for label in labels:
-        cells = [pct(by[(t, label, c)]) if (t, label, c) in by else "" for t, c in cols]
+        cells = [cell(by[(t, label, c)]) if (t, label, c) in by else "" for t, c in cols]
         if any(cells):
             lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return lines
@@ -673,7 +678,15 @@ def benchmarks_md(results: list[dict], charts: dict[str, Path | None]) -> str:
     for table, title in titles.items():
         lines = table_md(table, results)
         if lines:
+            # Where most cells are near zero, how far each row gets through the task is what differs.
+            order = "; ".join(
+                f"{d['task']}: " + " / ".join(next(iter(d["rows"].values()))["stage_fractions"])
+                for d in results
+                if any(in_table(r, table) for r in d["rows"].values())
+            )
             out += [f"## {title}", "", *lines, ""]
+            out += [f"Stages reached, % of the episodes ({order}; the last is success):", ""]
+            out += [*table_md(table, results, cell=stages_cell), ""]
     for d in results:
         out += [
             f"## {d['task']}: runs",

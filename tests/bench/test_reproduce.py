@@ -85,6 +85,10 @@ def test_rows_train_evaluate_resume_and_report(toy):
     assert md.index("| Diffusion Policy |") < md.index("| MAE-Select |")  # fixed views first, always
     assert "pick_up_cup front" in md and "views chosen per task phase" in md
     assert f"| {rows['dp_front']['val_action_l1']:.4f} |" in md
+    # Each table has a twin that shows how far every row got through the task's stages.
+    assert "Stages reached, % of the episodes (pick_up_cup: " in md
+    dp_stages = " / ".join(f"{100 * v:.0f}" for v in rows["dp_front"]["stage_fractions"].values())
+    assert f"| Diffusion Policy | {dp_stages} |" in md
     assert (toy / "results" / "repro_pick_up_cup_stages.png").stat().st_size > 0 and "_stages.png)" in md
 
     # Resume: finished rows with the same settings are not run again.
