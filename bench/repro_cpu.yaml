@@ -1,8 +1,8 @@
 # The fixed CPU size of bench/reproduce.py (issue 7), chosen on baseline probes only (Diffusion
 # Policy, ACT, MAE-Diffusion; never MAE-Select): see "How the CPU size was chosen" in BENCHMARKS.md.
 # Every policy row gets configs/<task>_<method>.yaml + configs/cpu.yaml + `policy` below (+ `resnet`
-# for the ResNet rows, + `selector` for MAE-Select, + `diffusion` for the diffusion-decoder rows); the stage-0 MV-MAE gets
-# configs/mae/<task>.yaml + configs/mae/cpu.yaml + `mae` below. Editing a part reruns the rows
+# for the ResNet rows, + `selector` for MAE-Select, + `diffusion` for the diffusion-decoder rows);
+# the stage-0 MV-MAE gets configs/mae/<task>.yaml + configs/mae/cpu.yaml + `mae` below. Editing a part reruns the rows
 # that read it (`mae`: the MAE rows and MAE-Select; `resnet`: the ResNet baselines of its decoder;
 # `selector`: MAE-Select; `diffusion`: the rows with the diffusion decoder).
 episodes: 50              # demonstrations, seeds 0..49 (the paper's 50)

@@ -218,9 +218,11 @@ def give_rows_own_settings(results: dict) -> bool:
     current one, so a later change to a part they do not read keeps them; True if any row changed."""
     changed = False
     size = results.get("size")
+    if not size:
+        return changed
     for r in results.get("rows", {}).values():
-        now = row_settings(r["method"], r["views"], size, r.get("extra_args", ())) if size else None
-        if size and r.get("settings") != now and r.get("settings") in older_digests(r, size):
+        now = row_settings(r["method"], r["views"], size, r.get("extra_args", ()))
+        if r.get("settings") != now and r.get("settings") in older_digests(r, size):
             r["settings"], changed = now, True
     return changed
 
@@ -382,11 +384,12 @@ def fit_args(task: str, row: Row, work: Path, s: dict, mae_ckpt: str | None) -> 
     ]
     if row.views is not None:
         args.append(f"--model.init_args.views=[{','.join(row.views)}]")
+    decoder = decoder_of(row.method, row.args)
     if uses_mae(row):
         args.append(f"--model.init_args.mae_ckpt={mae_ckpt}")
     elif s.get("resnet"):  # the ResNet rows: each decoder family keeps its own kind of image tokens
-        args.append("--model.init_args.resnet=" + json.dumps(s["resnet"][decoder_of(row.method, row.args)]))
-    if decoder_of(row.method, row.args) == "diffusion" and s.get("diffusion"):
+        args.append("--model.init_args.resnet=" + json.dumps(s["resnet"][decoder]))
+    if decoder == "diffusion" and s.get("diffusion"):
         args += [f"--model.init_args.decoder.init_args.{k}={v}" for k, v in s["diffusion"].items()]
     if row.method == "mae_select" and s.get("selector"):
         args += [f"--model.init_args.selector.init_args.{k}={v}" for k, v in s["selector"].items()]

@@ -50,6 +50,17 @@ def fixed_loss(model: ActionDecoder, *args, part: str | None = None) -> float:
     return (loss if part is None else logs[part]).item()
 
 
+def train(model: ActionDecoder, args, lr: float, steps: int):
+    """``steps`` AdamW steps on the one batch ``args``; returns the last loss and its logged parts."""
+    optimiser = torch.optim.AdamW(model.parameters(), lr=lr)
+    for _ in range(steps):
+        loss, logs = model.loss(*args)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+    return loss, logs
+
+
 def test_registry():
     assert DECODERS == {"diffusion": DiffusionDecoder, "act": ACTDecoder}
     assert all(issubclass(cls, ActionDecoder) for cls in DECODERS.values())
@@ -59,17 +70,11 @@ def test_registry():
 def test_overfits_one_batch(name):
     model = make(name)
     args = batch()
-    lr, steps = OVERFIT[name]
-    optimiser = torch.optim.AdamW(model.parameters(), lr=lr)
     # The fixed generator measures both ends on the same noise, timesteps and latent samples.
     before = fixed_loss(model, *args)
     # For ACT the KL term alone could halve the total: require the imitation part to fall too.
     before_l1 = fixed_loss(model, *args, part="l1") if name == "act" else None
-    for _ in range(steps):
-        loss, logs = model.loss(*args)
-        optimiser.zero_grad()
-        loss.backward()
-        optimiser.step()
+    loss, logs = train(model, args, *OVERFIT[name])
     after = fixed_loss(model, *args)
     assert torch.isfinite(loss) and all(torch.isfinite(v) for v in logs.values())
     assert after < 0.5 * before, (name, before, after)
@@ -178,13 +183,8 @@ def test_diffusion_samples_approach_the_trained_chunks(prediction_type):
         return (chunks - actions).abs().mean().item()
 
     before = sample_error()
-    optimiser = torch.optim.AdamW(model.parameters(), lr=2e-3)
     # epsilon needs ~700 steps here (mean error 0.64 -> 0.15); sample is at 0.04 by 300.
-    for _ in range(700):
-        loss, _ = model.loss(context, qpos, actions, is_pad)
-        optimiser.zero_grad()
-        loss.backward()
-        optimiser.step()
+    train(model, (context, qpos, actions, is_pad), lr=2e-3, steps=700)
     after = sample_error()
     assert after < 0.5 * before, (prediction_type, before, after)
 

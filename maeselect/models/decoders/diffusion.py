@@ -23,7 +23,8 @@ PREDICTION_TYPES = ("epsilon", "sample")
 
 
 class TransformerDenoiser(nn.Module):
-    """eps-prediction network: action tokens self-attend and cross-attend to the condition tokens.
+    """The denoiser (predicts ``eps`` or the clean chunk, per ``prediction_type``): action tokens
+    self-attend and cross-attend to the condition tokens.
 
     The condition (memory) is ``[k token, qpos token, context tokens]``; each kind has a learned type
     embedding. The context tokens arrive with their own positions (MV-MAE: sin-cos patch and view
@@ -168,7 +169,8 @@ class DiffusionDecoder(ActionDecoder):
         is_pad: torch.Tensor,
         generator: torch.Generator | None = None,
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """Noise-prediction MSE on the non-padded steps; see :meth:`ActionDecoder.loss`."""
+        """MSE to the noise (or, with ``prediction_type: sample``, to the clean chunk) on the non-padded
+        steps; see :meth:`ActionDecoder.loss`."""
         self.check_inputs(context, qpos, actions, is_pad)
         b = actions.shape[0]
         clean = fill_padding(actions, is_pad)
