@@ -324,8 +324,10 @@ def pretrain(task: str, work: Path, s: dict, threads: int) -> dict:
     if done.get("settings") == want and ckpt.exists():
         return done
     overlay = overlay_file(work, "mae_size", s["mae"])
-    if ckpt.parent.exists():  # a stale or half-finished stage 0: Lightning would version its files
-        shutil.rmtree(ckpt.parent)
+    logs = work / "runs" / "mae_logs"
+    for stale in (ckpt.parent, logs):  # a stale or half-finished stage 0: Lightning would version its files
+        if stale.exists():
+            shutil.rmtree(stale)
     t = run_logged(
         [
             sys.executable,
@@ -339,7 +341,7 @@ def pretrain(task: str, work: Path, s: dict, threads: int) -> dict:
             str(overlay),
             f"--data.init_args.data_dir={work / 'data'}",
             f"--data.init_args.episodes={s['episodes']}",
-            *csv_logger(work / "runs" / "mae_logs"),
+            *csv_logger(logs),
         ],
         work / "logs" / "mae.txt",
         work,
