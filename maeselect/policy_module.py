@@ -94,6 +94,10 @@ class PolicyModule(L.LightningModule):
         stage_two_at: fraction of max_epochs after which the selector trains.
         temperature, gumbel, epsilon: selector exploration options (off by default, as the paper).
         entropy_weight, balance_weight: anti-collapse terms on view usage (off by default).
+        state_dropout: in training, the fraction of samples whose qpos is replaced by zeros (the
+            middle of its min-max range) for the observation and the decoder alike. Off by default
+            (the paper). With few demonstrations the policy can read where the arm is heading from
+            qpos alone and never learn to look; this takes that shortcut away for part of the batch.
         lr, weight_decay, betas, warmup_steps: AdamW with linear warm-up then cosine decay.
         ema_power, ema_max: EMA schedule; ``use_ema: false`` disables it.
     """
@@ -124,6 +128,7 @@ class PolicyModule(L.LightningModule):
         epsilon: float = 0.0,
         entropy_weight: float = 0.0,
         balance_weight: float = 0.0,
+        state_dropout: float = 0.0,
         lr: float = 1e-4,
         weight_decay: float = 1e-6,
         betas: tuple[float, float] = (0.95, 0.999),
@@ -135,6 +140,8 @@ class PolicyModule(L.LightningModule):
     ):
         super().__init__()
         self.save_hyperparameters()
+        if not 0.0 <= state_dropout <= 1.0:
+            raise ValueError(f"model.init_args.state_dropout must be in [0, 1]; got {state_dropout}")
         if not cameras:
             raise ValueError("model.init_args.cameras is empty: set data.cameras (linked into the model)")
         self.cameras = list(cameras)
@@ -153,7 +160,13 @@ class PolicyModule(L.LightningModule):
             "view_ids", torch.tensor([self.cameras.index(v) for v in (views or [])], dtype=torch.long)
         )
         self.observation = build_observation(
-            observation, self.cameras, image_size, state_dim, mae_ckpt=mae_ckpt, mvmae=mvmae, resnet=resnet,
+            observation,
+            self.cameras,
+            image_size,
+            state_dim,
+            mae_ckpt=mae_ckpt,
+            mvmae=mvmae,
+            resnet=resnet,
             freeze_mae=freeze_mae,
         )
         self.decoder = decoder(self.observation.out_dim, state_dim, action_dim, chunk_size)
@@ -324,6 +337,10 @@ class PolicyModule(L.LightningModule):
     def _normalized(self, batch: ChunkBatch, prefix: str = ""):
         qpos = self.normalizer.normalize("qpos", batch[prefix + "qpos"].float())
         actions = self.normalizer.normalize("action", batch[prefix + "actions"].float())
+        p = float(self.hparams.state_dropout)
+        if self.training and p > 0:
+            keep = torch.rand(qpos.shape[0], 1, device=qpos.device) >= p
+            qpos = qpos * keep
         return qpos, actions, batch[prefix + "is_pad"].bool()
 
     def losses(self, batch: ChunkBatch) -> dict[str, torch.Tensor]:

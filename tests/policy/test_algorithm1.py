@@ -98,3 +98,30 @@ def test_bad_view_configuration_is_refused():
         make_module(select=False, views=["wrist"])
     with pytest.raises(ValueError, match="null with a selector"):
         make_module(select=True, views=["top"])
+
+
+def _loss(module, batch: dict, seed: int = 0) -> torch.Tensor:
+    torch.manual_seed(seed)  # the same diffusion steps, noise and dropout masks for both batches
+    return module.losses(batch)["total"]
+
+
+def test_state_dropout_hides_qpos_in_training_only():
+    batch = make_batch(b=8, pairs=False)
+    moved = dict(batch, qpos=-batch["qpos"])
+    hidden = make_module(select=False, views=["top"], observation="resnet", state_dropout=1.0)
+    hidden.train()
+    assert torch.equal(_loss(hidden, batch), _loss(hidden, moved))  # qpos never reaches a network
+    hidden.eval()  # validation and inference always see the state
+    assert not torch.allclose(_loss(hidden, batch), _loss(hidden, moved))
+    seen = make_module(select=False, views=["top"], observation="resnet", state_dropout=0.0).train()
+    assert not torch.allclose(_loss(seen, batch), _loss(seen, moved))
+    # A fraction hides the state of part of the batch: some samples' losses move, not all.
+    half = make_module(select=False, views=["top"], observation="resnet", state_dropout=0.5).train()
+    per_sample = []
+    for b in (batch, moved):
+        one = [{k: v[i : i + 1] for k, v in b.items()} for i in range(8)]
+        per_sample.append(torch.stack([_loss(half, sample, i) for i, sample in enumerate(one)]))
+    same = torch.isclose(per_sample[0], per_sample[1])
+    assert 0 < int(same.sum()) < 8
+    with pytest.raises(ValueError, match="state_dropout must be in"):
+        make_module(select=False, views=["top"], state_dropout=1.5)
