@@ -157,9 +157,24 @@ def uses_mae(row: Row) -> bool:
 # --------------------------------------------------------------------------------------------- runs
 
 
-def size() -> dict:
-    """The fixed CPU size (bench/repro_cpu.yaml): ``policy`` and ``mae`` overlays, ``eval``."""
-    return yaml.safe_load(SIZE_FILE.read_text())
+def merged(base, extra):
+    """``extra`` laid over ``base``, mappings merged key by key (as the CLI merges its configs)."""
+    if isinstance(base, dict) and isinstance(extra, dict):
+        return {**base, **{k: merged(base.get(k), v) for k, v in extra.items()}}
+    return extra
+
+
+def size(task: str | None = None) -> dict:
+    """The fixed CPU size (bench/repro_cpu.yaml): ``policy`` and ``mae`` overlays, ``eval``, ...
+
+    ``per_task.<task>`` holds additions to those parts for one task's rows only (laid over them
+    here), so a setting one task needs leaves every other task's stored rows current.
+    """
+    s = yaml.safe_load(SIZE_FILE.read_text())
+    extra = (s.pop("per_task", None) or {}).get(task) or {}
+    for part, add in extra.items():
+        s[part] = merged(s.get(part), add)
+    return s
 
 
 def digest(obj) -> str:
@@ -516,7 +531,7 @@ def save_results(path: Path, results: dict, mine: set[str]) -> None:
 
 
 def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | None, fresh: bool) -> Path:
-    s = size()
+    s = size(task)
     p = plan(task, tables)
     rows = [r for r in p.rows if not only or r.key in only]
     if only and len(rows) != len(only):

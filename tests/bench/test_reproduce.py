@@ -188,3 +188,20 @@ def test_plan_matches_the_paper_tables():
     act = reproduce.plan("phone_on_base", ["table2"]).rows
     assert [r.column for r in act] == ["front", "wrist", "both"] * 2 + ["select"]
     assert act[-1].args == ("--config", "configs/decoders/act.yaml")
+
+
+def test_a_per_task_setting_touches_only_that_tasks_rows(toy):
+    extra = {"box_in_cabinet": {"policy": {"model": {"init_args": {"state_dropout": 0.5}}}}}
+    reproduce.SIZE_FILE.write_text(yaml.safe_dump(TOY | {"per_task": extra}))
+    cabinet, cup = reproduce.size("box_in_cabinet"), reproduce.size("pick_up_cup")
+    assert cup == TOY  # the other tasks get the file without the section
+    init = cabinet["policy"]["model"]["init_args"]
+    assert init["state_dropout"] == 0.5 and init["resnet"] == TOY["policy"]["model"]["init_args"]["resnet"]
+    assert cabinet["policy"]["trainer"] == TOY["policy"]["trainer"] and cabinet["mae"] == TOY["mae"]
+    for method, views in (("dp", ("top",)), ("mae_select", None)):
+        assert reproduce.row_settings(method, views, cabinet) != reproduce.row_settings(method, views, TOY)
+    # and the row's training command reads it, through the task's policy overlay
+    work = toy / "w" / "box_in_cabinet"
+    work.mkdir(parents=True)
+    overlay = reproduce.overlay_file(work, "policy_size", cabinet["policy"])
+    assert yaml.safe_load(overlay.read_text())["model"]["init_args"]["state_dropout"] == 0.5
