@@ -31,3 +31,13 @@ mae:
     init_args: {image_size: 72, crop_size: 64, batch_size: 32, num_workers: 0}
 selector: {hidden: 64, heads: 4, depth: 2}   # the selector at the CPU MV-MAE's width
 eval: {episodes: 50, seed: 100000}
+per_task:
+  # Additions for one task's rows only. On the box tasks, Diffusion Policy on the top camera
+  # learned to read qpos and ignore the image (swapping in another episode's frames left its
+  # chunks unchanged; reached 0/50): hiding qpos from half the training samples made it look
+  # (reached 25%, placed 1/20, probe 15). Chosen on that baseline probe before any box-task
+  # MAE-Select run; the box_in_bin_disturbance value is carried over, not probed.
+  box_in_cabinet:
+    policy: {model: {init_args: {state_dropout: 0.5}}}
+  box_in_bin_disturbance:
+    policy: {model: {init_args: {state_dropout: 0.5}}}
