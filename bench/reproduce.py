@@ -14,8 +14,8 @@ same fixed seeds:
 Every row is a configuration of the same experiment configs (``configs/<task>_<method>.yaml``) plus
 ``configs/cpu.yaml`` plus this benchmark's fixed CPU size (``bench/repro_cpu.yaml``: image size,
 chunk, batch and epochs, and the parts only some rows read: each decoder's ResNet, the diffusion
-decoder's settings, the selector; chosen on the baselines before MAE-Select ran, see
-BENCHMARKS.md). MV-MAE
+decoder's settings, the selector, and ``per_task`` additions read by one task's rows; chosen on the
+baselines before MAE-Select ran, see BENCHMARKS.md). MV-MAE
 rows load one MV-MAE pretrained on the same demonstrations (stage 0, ``configs/mae/<task>.yaml``
 plus ``configs/mae/cpu.yaml`` plus the pretraining part of the same file).
 
