@@ -17,6 +17,9 @@ sys.path.insert(0, str(ROOT / "bench"))
 import image_reliance  # noqa: E402
 
 SIZE = 32
+# what the data module links into the model (lightning's CLI does it from the config)
+BOX_IN_BIN = dict(cameras=["top", "left"], chunk_size=20, image_size=SIZE, frame_size=SIZE, task="box_in_bin")
+BOX_IN_BIN.update(state_dim=7, action_dim=7)
 
 
 @pytest.fixture(scope="module")
@@ -38,13 +41,7 @@ def trained(tmp_path_factory):
         observation="resnet",
         resnet={"out_dim": 32, "spatial": "tokens", "stages": 2},
         views=["top"],
-        cameras=["top", "left"],
-        chunk_size=20,
-        image_size=SIZE,
-        frame_size=SIZE,
-        task="box_in_bin",
-        state_dim=7,
-        action_dim=7,
+        **BOX_IN_BIN,
     )
     L.seed_everything(0)
     t = L.Trainer(max_epochs=1, limit_train_batches=2, limit_val_batches=1, logger=False,
