@@ -33,27 +33,34 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def load_episodes(data: Path, n: int, views: list[str]) -> list[dict]:
-    """The first ``n`` episodes of ``data`` by file name: qpos (L, S), action (L, A), frames per view."""
-    files = sorted(data.glob("*.hdf5"))[:n]
+def load_episodes(data: Path, n: int, views: list[str], steps: list[int], size: int) -> list[dict]:
+    """The first ``n`` episodes of ``data`` (the data module's order and checks): qpos (L, S),
+    action (L, A), and per view the frames at ``steps`` fitted to the policy's ``size`` as the data
+    module fits them (t -> (size, size, 3) uint8), so episodes of any frame size can be checked."""
+    from maeselect.data.episodes import IMAGES, EpisodeError, list_episodes, read_episode
+    from maeselect.data.transforms import fit_frames
+
+    files = list_episodes(data)[:n]
     if len(files) < 2:
         raise SystemExit(
             f"image_reliance: {data} holds {len(files)} episode(s); swapping frames needs 2 or more"
         )
     out = []
-    for f in files:
-        with h5py.File(f, "r") as h:
-            cams = sorted(h["observations/images"])
-            missing = [v for v in views if v not in cams]
-            if missing:
-                raise SystemExit(f"image_reliance: {f} has no camera {missing}; it has {cams}")
-            out.append(
-                {
-                    "qpos": h["observations/qpos"][:],
-                    "action": h["action"][:],
-                    "frames": {v: h[f"observations/images/{v}"][:] for v in views},
-                }
-            )
+    for path in files:
+        try:
+            info = read_episode(path, views, min_length=1)
+        except EpisodeError as e:
+            raise SystemExit(f"image_reliance: {e}") from e
+        there = sorted({t for t in steps if t < info.length})  # h5py reads increasing indices
+        with h5py.File(path, "r") as f:
+            frames = {v: fit_frames(f[f"{IMAGES}/{v}"][there], size).transpose(0, 2, 3, 1) for v in views}
+        out.append(
+            {
+                "qpos": info.qpos,
+                "action": info.action,
+                "frames": {v: dict(zip(there, frames[v], strict=True)) for v in views},
+            }
+        )
     return out
 
 
@@ -117,7 +124,8 @@ def main(argv: list[str] | None = None) -> int:
             f"image_reliance: --views {unknown} are not among the policy's cameras {policy.cameras}"
         )
     steps = [int(s) for s in args.steps.split(",")]
-    rows = measure(policy, load_episodes(Path(args.data), args.episodes, views), views, steps)
+    episodes = load_episodes(Path(args.data), args.episodes, views, steps, int(policy.image_size))
+    rows = measure(policy, episodes, views, steps)
     report = {
         "checkpoint": str(args.ckpt),
         "data": str(args.data),

@@ -2,10 +2,10 @@
 # Policy, ACT, MAE-Diffusion; never MAE-Select): see "How the CPU size was chosen" in BENCHMARKS.md.
 # Every policy row gets configs/<task>_<method>.yaml + configs/cpu.yaml + `policy` below (+ `resnet`
 # for the ResNet rows, + `selector` for MAE-Select, + `diffusion` for the diffusion-decoder rows);
-# the stage-0 MV-MAE gets configs/mae/<task>.yaml + configs/mae/cpu.yaml + `mae` below. Editing a part reruns the rows
-# that read it (`mae`: the MAE rows and MAE-Select; `resnet`: the ResNet baselines of its decoder;
-# `selector`: MAE-Select; `diffusion`: the rows with the diffusion decoder; `per_task.<task>`: the
-# rows of that task, its parts laid over the ones above).
+# the stage-0 MV-MAE gets configs/mae/<task>.yaml + configs/mae/cpu.yaml + `mae` below. Editing a
+# part reruns the rows that read it (`mae`: the MAE rows and MAE-Select; `resnet`: the ResNet
+# baselines of its decoder; `selector`: MAE-Select; `diffusion`: the rows with the diffusion
+# decoder; `per_task.<task>`: the rows of that task, its parts laid over the ones above).
 episodes: 50              # demonstrations, seeds 0..49 (the paper's 50)
 collect_image_size: 72    # frames stored at the training image size (no resize)
 jobs: 2                   # rows trained side by side, 1 thread each on 2 cores

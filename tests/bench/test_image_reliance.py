@@ -18,8 +18,7 @@ import image_reliance  # noqa: E402
 
 SIZE = 32
 # what the data module links into the model (lightning's CLI does it from the config)
-BOX_IN_BIN = dict(cameras=["top", "left"], chunk_size=20, image_size=SIZE, frame_size=SIZE, task="box_in_bin")
-BOX_IN_BIN.update(state_dim=7, action_dim=7)
+LINKED = dict(cameras=["top", "left"], chunk_size=20, image_size=SIZE, task="box_in_bin")
 
 
 @pytest.fixture(scope="module")
@@ -32,16 +31,16 @@ def trained(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("reliance")
     data = tmp / "data"
     collect("box_in_bin", data, episodes=3, cameras=["top", "left"], image_size=SIZE, seed=0, progress=False)
-    dm = ChunkDataModule(
-        str(data), cameras=["top", "left"], chunk_size=20, image_size=SIZE, batch_size=8,
-        num_workers=0, val_fraction=0.34, task="box_in_bin",
-    )  # fmt: skip
+    dm = ChunkDataModule(str(data), batch_size=8, num_workers=0, val_fraction=0.34, **LINKED)
     module = PolicyModule(
         decoder=functools.partial(DiffusionDecoder, hidden_dim=32, layers=1, heads=2, num_inference_steps=3),
         observation="resnet",
         resnet={"out_dim": 32, "spatial": "tokens", "stages": 2},
         views=["top"],
-        **BOX_IN_BIN,
+        frame_size=SIZE,
+        state_dim=7,
+        action_dim=7,
+        **LINKED,
     )
     L.seed_everything(0)
     t = L.Trainer(max_epochs=1, limit_train_batches=2, limit_val_batches=1, logger=False,
@@ -70,6 +69,19 @@ def test_own_and_other_frames_are_compared_per_step(trained, tmp_path):
         assert r["ratio"] == pytest.approx(r["other_frames"] / r["own_frames"], rel=1e-2)
     # Any conv trunk reads its image: another episode's frames change the chunk somewhere.
     assert any(r["other_frames"] != r["own_frames"] for r in report["steps"])
+
+
+def test_frames_of_another_size_are_fitted_to_the_policy(trained, tmp_path):
+    from maeselect.sim.collect import collect
+
+    ckpt, _ = trained
+    big = tmp_path / "big"  # a robot's own recordings rarely come at the policy's frame size
+    collect("box_in_bin", big, episodes=2, cameras=["top"], image_size=48, seed=5, progress=False)
+    out = tmp_path / "r.json"
+    assert (
+        image_reliance.main(["--ckpt", str(ckpt), "--data", str(big), "--steps", "0", "--out", str(out)]) == 0
+    )
+    assert json.loads(out.read_text())["steps"][0]["own_frames"] > 0
 
 
 def test_bad_input_names_what_is_wrong(trained, tmp_path):
