@@ -363,8 +363,21 @@ def pretrain(task: str, work: Path, s: dict, threads: int) -> dict:
         threads,
     )
     out = {"settings": want, "ckpt": str(ckpt), "train_wall_s": round(t, 1)}
+    grids = sorted(logs.rglob("reconstruction_epoch*.png"))  # epoch-numbered: the last is the final MV-MAE's
+    if grids:
+        out["reconstruction_png"] = publish(grids[-1], f"repro_{task}_mae_reconstruction.png")
     record.write_text(json.dumps(out))
     return out
+
+
+def publish(src: Path, name: str) -> str:
+    """Copy a picture a run wrote under ``repro/`` (ignored by git) to ``bench/results/name``, whole
+    or not at all; returns the path relative to the repository."""
+    dst = RESULTS / name
+    tmp = dst.with_name(f"{name}.{os.getpid()}.tmp")
+    shutil.copyfile(src, tmp)
+    os.replace(tmp, dst)
+    return str(dst.relative_to(ROOT)) if dst.is_relative_to(ROOT) else str(dst)
 
 
 def csv_logger(folder: Path) -> list[str]:
@@ -473,7 +486,11 @@ def run_row(task: str, row: Row, work: Path, s: dict, mae: dict | None, threads:
     )
     report = json.loads((out / "eval.json").read_text())
     vc = report["view_counts"]
+    pictures = {}
+    if row.views is None and (out / "views.png").exists():  # the chosen views, kept with the results
+        pictures["views_png"] = publish(out / "views.png", f"repro_{task}_{row.key}_views.png")
     return {
+        **pictures,
         "table": row.table,
         "label": row.label,
         "column": row.column,
@@ -719,14 +736,15 @@ def benchmarks_md(results: list[dict], charts: dict[str, Path | None]) -> str:
         ]
         png = charts.get(d["task"])
         if png is not None:
-            link = png.relative_to(ROOT) if png.is_relative_to(ROOT) else png
-            out += [f"![stages reached per row]({link})", ""]
+            out += [f"![stages reached per row]({picture(png.name)})", ""]
         if d.get("mae"):
             out += [
                 "MV-MAE pretraining (stage 0, shared by every MAE row): "
                 f"{d['mae']['train_wall_s'] / 60:.1f} min.",
                 "",
             ]
+            if (grid := picture(f"repro_{d['task']}_mae_reconstruction.png")) is not None:
+                out += [f"![its reconstructions, last epoch]({grid})", ""]
         out += [
             "| row | success | reached stages | val L1 | train min | steps (epochs) | eval s | threads "
             "| commit |",
@@ -757,6 +775,8 @@ def benchmarks_md(results: list[dict], charts: dict[str, Path | None]) -> str:
                 for phase, counts in ps.items():
                     if sum(counts.values()):
                         out.append(f"| {phase} | " + " | ".join(str(counts[c]) for c in cams) + " |")
+                if (views := picture(f"repro_{d['task']}_{key}_views.png")) is not None:
+                    out += ["", f"![`{key}`: the view chosen at each chunk of each episode]({views})"]
         out += [
             "",
             "Commands, run from the repository root (each row's CSV log and checkpoint land in "
@@ -770,6 +790,14 @@ def benchmarks_md(results: list[dict], charts: dict[str, Path | None]) -> str:
             out.append(f"- `{key}`: `{r['command']}`")
         out.append("")
     return "\n".join(out) + "\n"
+
+
+def picture(name: str) -> Path | None:
+    """``bench/results/name`` relative to the repository (as BENCHMARKS.md links it), if it exists."""
+    path = RESULTS / name
+    if not path.exists():
+        return None
+    return path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
 
 
 def stages_png(d: dict) -> Path | None:

@@ -79,6 +79,13 @@ def test_rows_train_evaluate_resume_and_report(toy):
     sel = rows["mae_select"]
     assert sel["views"] == "select" and sum(sel["view_counts"]["overall"].values()) == 16
     assert sum(sum(c.values()) for c in sel["view_counts"]["per_stage"].values()) == 16
+    # The pictures people look at leave the ignored repro/ folder for bench/results, whole.
+    views_png = toy / "results" / "repro_pick_up_cup_mae_select_views.png"
+    assert sel["views_png"].endswith(views_png.name) and views_png.read_bytes().startswith(b"\x89PNG")
+    assert "views_png" not in rows["dp_front"]  # a fixed view has no choices to show
+    grid = toy / "results" / "repro_pick_up_cup_mae_reconstruction.png"
+    assert res["mae"]["reconstruction_png"].endswith(grid.name) and grid.read_bytes().startswith(b"\x89PNG")
+    assert not list((toy / "results").glob("*.tmp"))
 
     md = (toy / "B.md").read_text()
     assert "## Table 1" in md and "| Diffusion Policy |" in md and "| MAE-Select |" in md
@@ -90,6 +97,7 @@ def test_rows_train_evaluate_resume_and_report(toy):
     dp_stages = " / ".join(f"{100 * v:.0f}" for v in rows["dp_front"]["stage_fractions"].values())
     assert f"| Diffusion Policy | {dp_stages} |" in md
     assert (toy / "results" / "repro_pick_up_cup_stages.png").stat().st_size > 0 and "_stages.png)" in md
+    assert f"({views_png})" in md and f"({grid})" in md
 
     # Resume: finished rows with the same settings are not run again.
     again = run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")
