@@ -42,3 +42,7 @@ per_task:
     policy: {model: {init_args: {state_dropout: 0.5}}}
   box_in_bin_disturbance:
     policy: {model: {init_args: {state_dropout: 0.5}}}
+  # box_in_bin, the tuning task of issue 18, gets the judged box tasks' setting, fixed before its
+  # first row ran.
+  box_in_bin:
+    policy: {model: {init_args: {state_dropout: 0.5}}}
