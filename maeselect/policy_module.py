@@ -20,8 +20,17 @@ With a selector (MAE-Select), a training step follows Algorithm 1 on a chunk pai
 3. o_{t+T} = y . O_{t+T}; C_{t+T} = g(f(o_{t+T}), s_{t+T}); L_action(t+T).
 4. L_total = L_action(t) + lambda1 L_action(t+T) + lambda2 L_MAE  (Eq. 5; lambda1 = 2, lambda2 = 1).
 
-theta (decoder) and phi (MV-MAE) learn from L_total; psi (selector) enters only L_action(t+T),
-through the straight-through estimator, so it learns from nothing else.
+Steps 2-3 are the selector objective (``objective``, :mod:`maeselect.models.objectives`): the
+paper's straight-through estimator by default, or the exact per-camera comparison
+(``counterfactual``). What reaches which parameters:
+
+- theta (decoder) and phi (MV-MAE) learn from L_total. With the straight-through estimator, the
+  selector reads C_t undetached, so lambda1 L_action(t+T) reaches phi also through psi's input (the
+  chain rule of L_total); no other term does.
+- psi (selector) learns from lambda1 L_action(t+T) through the estimator, or from the
+  counterfactual cross-entropy alone (which reads a detached C_t).
+- The anti-collapse terms (``entropy_weight``, ``balance_weight``) are not part of L_total: they
+  are computed from a second selector pass on a detached C_t, so they reach psi only.
 
 Two stages (paper Sec. 4.3): in stage one only imitation trains: the selector is frozen and the
 second chunk's view is drawn uniformly at random (so both views' contexts are trained before the
@@ -36,17 +45,20 @@ every checkpoint; an EMA copy of the weights is kept for evaluation (Diffusion P
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 
 import lightning as L
 import torch
 from torch import nn
+from torchmetrics import MeanMetric
 
 from maeselect.contract import ChunkBatch
 from maeselect.models.decoders.base import ActionDecoder
 from maeselect.models.ema import EMA
+from maeselect.models.objectives import Exploration, NextChunk, build_objective
 from maeselect.models.observation import build_observation
-from maeselect.models.selector import ViewSelector, load_balance, select_view, straight_through, usage_entropy
+from maeselect.models.selector import ViewSelector, load_balance, usage_entropy
 from maeselect.normalize import Normalizer
 
 DecoderFactory = Callable[[int, int, int, int], ActionDecoder]
@@ -82,7 +94,12 @@ class PolicyModule(L.LightningModule):
         mae_ckpt: the MV-MAE pretraining checkpoint (MAE observations); null builds a fresh MV-MAE
             from ``mvmae`` options (smoke tests and CPU overlays only: it warns).
         mvmae: MVMAE options when ``mae_ckpt`` is null; resnet: ResNetEncoder options.
-        freeze_mae: keep the MV-MAE fixed (the paper fine-tunes it).
+        freeze_mae: keep the MV-MAE fixed (the paper fine-tunes it): contexts under ``no_grad``, no
+            L_MAE. With the straight-through estimator it needs ``objective_args: {space: context}``.
+        context_cache: with a frozen MV-MAE, compute each frame's context once and keep it in RAM
+            (needs a deterministic crop: ``data.random_crop: false``).
+        objective: the selector objective, ``straight_through`` (the paper) or ``counterfactual``;
+            objective_args: its options.
         selector: the viewpoint selector; null for the fixed-view baselines.
         views: the fixed camera subset a baseline sees at every step (e.g. ``[top]`` or
             ``[top, left]``); must be null with a selector (it chooses among all ``cameras``).
@@ -92,8 +109,10 @@ class PolicyModule(L.LightningModule):
             always min-max scaled, as in MV-MAE pretraining.
         lambda1, lambda2: weights of L_action(t+T) and L_MAE in L_total.
         stage_two_at: fraction of max_epochs after which the selector trains.
-        temperature, gumbel, epsilon: selector exploration options (off by default, as the paper).
-        entropy_weight, balance_weight: anti-collapse terms on view usage (off by default).
+        temperature, gumbel, epsilon: how a training choice is drawn from the selector's logits
+            (off by default: the paper's argmax), for every objective.
+        entropy_weight, balance_weight: anti-collapse terms on view usage (off by default); they
+            train psi only.
         state_dropout: in training, the fraction of samples whose qpos is replaced by zeros (the
             middle of its min-max range) for the observation and the decoder alike. Off by default
             (the paper). With few demonstrations the policy can read where the arm is heading from
@@ -110,7 +129,10 @@ class PolicyModule(L.LightningModule):
         mvmae: dict | None = None,
         resnet: dict | None = None,
         freeze_mae: bool = False,
+        context_cache: bool = False,
         selector: SelectorFactory | None = None,
+        objective: str = "straight_through",
+        objective_args: dict | None = None,
         views: list[str] | None = None,
         cameras: list[str] | None = None,
         chunk_size: int = 100,
@@ -168,6 +190,7 @@ class PolicyModule(L.LightningModule):
             mvmae=mvmae,
             resnet=resnet,
             freeze_mae=freeze_mae,
+            context_cache=context_cache,
         )
         self.decoder = decoder(self.observation.out_dim, state_dim, action_dim, chunk_size)
         self.selector = (
@@ -180,6 +203,18 @@ class PolicyModule(L.LightningModule):
         self.normalizer = Normalizer(
             mode={"qpos": "minmax", "action": normalization}, dims={"qpos": state_dim, "action": action_dim}
         )
+        self.objective = build_objective(objective, objective_args) if self.selector is not None else None
+        if self.objective is not None and self.objective.needs_images and self.observation.frozen:
+            raise ValueError(
+                "model.init_args.freeze_mae: true with the pixel-space straight-through estimator would "
+                "give the selector no gradient (no backward through a frozen MV-MAE): set "
+                "model.init_args.objective_args: {space: context}, or use objective: counterfactual"
+            )
+        self.explore = Exploration(temperature, gumbel, epsilon)
+        # torchmetrics means aggregate over batches and DDP ranks alike; one per camera a policy can see.
+        self.val_l1 = nn.ModuleDict({"all": MeanMetric()})
+        if self.selector is not None:
+            self.val_l1.update({cam: MeanMetric() for cam in self.cameras})
         self.register_buffer("stage", torch.tensor(1))
         if self.selector is not None:
             self.selector.requires_grad_(False)  # stage one: the selector is frozen
@@ -224,6 +259,11 @@ class PolicyModule(L.LightningModule):
                 )
         if self.selecting and not dm.hparams.get("pairs", True):
             raise ValueError("MAE-Select trains on chunk pairs: set data.pairs: true")
+        if self.hparams.context_cache and dm.hparams.get("crop_size") and dm.hparams.get("random_crop", True):
+            raise ValueError(
+                "model.init_args.context_cache keeps one context per frame, but data.random_crop is on "
+                f"(crop_size {dm.hparams['crop_size']}): set data.init_args.random_crop: false"
+            )
         if not bool(self.normalizer.fitted):
             self.normalizer.load_stats(dm.stats)
         self._train_seeds = _demo_seeds(dm)
@@ -236,6 +276,7 @@ class PolicyModule(L.LightningModule):
         mae = getattr(self.observation, "mae", None)
         if mae is not None:
             extra["mvmae_config"] = dict(mae.config)
+            extra["mae_cameras"] = list(self.observation.mae_cameras)
         checkpoint["maeselect"] = extra
 
     def spec(self) -> dict:
@@ -273,6 +314,7 @@ class PolicyModule(L.LightningModule):
                     f"{where} is a policy of another configuration ({lines}); resume a run with the config "
                     "it was trained with, or start a new run (model.init_args.* / data.init_args.*)"
                 )
+        self._check_camera_order(checkpoint, where)
         fitted = checkpoint.get("state_dict", {}).get("normalizer.fitted")
         if fitted is not None and not bool(fitted):
             raise CheckpointError(
@@ -280,6 +322,38 @@ class PolicyModule(L.LightningModule):
                 "before the data module's stats were loaded and can neither act nor resume"
             )
         self._train_seeds = checkpoint.get("maeselect", {}).get("train_seeds")
+
+    def _check_camera_order(self, checkpoint: dict, where: str) -> None:
+        """Refuse a checkpoint whose MV-MAE camera order disagrees with this module's MV-MAE.
+
+        Without a pretraining file (``mae_ckpt: null``, as a policy is rebuilt from its checkpoint)
+        the checkpoint's saved order is the truth and is loaded with the weights.
+        """
+        from maeselect.policy import CheckpointError
+
+        mine = getattr(self.observation, "mae_ids", None)
+        if mine is None:
+            return
+        state = checkpoint.get("state_dict", {})
+        saved = state.get("observation.mae_ids")
+        if saved is None:
+            # Saved before the mapping was persisted: the order it trained with is unknown.
+            warnings.warn(
+                f"{where} does not record its MV-MAE camera order (saved by an older maeselect); "
+                f"assuming this run's order {self.observation.mae_cameras}",
+                stacklevel=2,
+            )
+            state["observation.mae_ids"] = mine.clone()
+            return
+        if self.hparams.mae_ckpt is not None and not torch.equal(saved.cpu(), mine.cpu()):
+            theirs = checkpoint.get("maeselect", {}).get("mae_cameras")
+            raise CheckpointError(
+                f"{where} maps the cameras {self.cameras} onto MV-MAE views {saved.tolist()}"
+                + (f" (MV-MAE order {theirs})" if theirs else "")
+                + f", but the MV-MAE of model.init_args.mae_ckpt={self.hparams.mae_ckpt} has the order "
+                f"{self.observation.mae_cameras} (views {mine.tolist()}): its view embeddings would "
+                "be read for the wrong cameras; use the MV-MAE the policy was trained with"
+            )
 
     def configure_callbacks(self):
         if not self.selecting:
@@ -335,67 +409,111 @@ class PolicyModule(L.LightningModule):
 
     # -- Algorithm 1 ----------------------------------------------------------------------------------
     def _normalized(self, batch: ChunkBatch, prefix: str = ""):
+        """qpos, actions, is_pad of chunk t (or ``next_``) normalised, and which samples' qpos was hidden
+        (state dropout; (B,) bool)."""
         qpos = self.normalizer.normalize("qpos", batch[prefix + "qpos"].float())
         actions = self.normalizer.normalize("action", batch[prefix + "actions"].float())
         p = float(self.hparams.state_dropout)
+        hidden = torch.zeros(qpos.shape[0], dtype=torch.bool, device=qpos.device)
         if self.training and p > 0:
-            keep = torch.rand(qpos.shape[0], 1, device=qpos.device) >= p
-            qpos = qpos * keep
-        return qpos, actions, batch[prefix + "is_pad"].bool()
+            hidden = torch.rand(qpos.shape[0], device=qpos.device) < p
+            qpos = qpos * ~hidden[:, None]
+        return qpos, actions, batch[prefix + "is_pad"].bool(), hidden
+
+    def _frame_keys(self, batch: ChunkBatch, offset: int, hidden: torch.Tensor) -> torch.Tensor:
+        """(B,) ids of the frames at ``t + offset``, qpos hidden or not: the context cache's keys."""
+        t = batch["t"].long() + offset
+        return (batch["episode"].long() * 2**32 + t) * 2 + hidden.long()
+
+    def _next_chunk(self, batch: ChunkBatch) -> NextChunk:
+        """Chunk t+T for a selector objective, with the ways to see it (contexts cached when possible)."""
+        qpos, actions, is_pad, hidden = self._normalized(batch, "next_")
+        keys = self._frame_keys(batch, int(self.hparams.chunk_size), hidden)
+        raw = batch["next_images"]  # (B, V, 3, H, W) uint8
+        b, v = raw.shape[:2]
+        arange = torch.arange(b, device=raw.device)
+
+        def encode(views: torch.Tensor, view: torch.Tensor) -> torch.Tensor:
+            return self.observation(views, view[:, None], qpos)
+
+        def context_of(view: torch.Tensor) -> torch.Tensor:
+            return self.observation(to_float(raw[arange, view]).unsqueeze(1), view[:, None], qpos, keys=keys)
+
+        def contexts() -> torch.Tensor:
+            # Every camera in one encoder call: (B*V, 1, ...) camera-minor, back to (B, V, N, D).
+            views = to_float(raw.reshape(b * v, 1, *raw.shape[2:]))
+            ids = torch.arange(v, device=raw.device).repeat(b)
+            out = self.observation(
+                views, ids[:, None], qpos.repeat_interleave(v, 0), keys=keys.repeat_interleave(v, 0)
+            )
+            return out.reshape(b, v, *out.shape[1:])
+
+        images = to_float(raw) if self.objective.needs_images else None
+        return NextChunk(qpos, actions, is_pad, images, encode, contexts, context_of)
 
     def losses(self, batch: ChunkBatch) -> dict[str, torch.Tensor]:
-        """All loss terms of one batch; ``total`` is L_total (Eq. 5) plus any anti-collapse terms."""
-        images = to_float(batch["images"])  # (B, V, 3, H, W)
-        qpos, actions, is_pad = self._normalized(batch)
+        """All loss terms of one batch; ``total`` is L_total (Eq. 5) plus any selector-only terms."""
+        raw = batch["images"]  # (B, V, 3, H, W) uint8
+        qpos, actions, is_pad, hidden = self._normalized(batch)
+        keys = self._frame_keys(batch, 0, hidden)
         out: dict[str, torch.Tensor] = {}
-        b = images.shape[0]
-        arange = torch.arange(b, device=images.device)
+        b = raw.shape[0]
+        arange = torch.arange(b, device=raw.device)
         if not self.selecting:
             ids = self.view_ids.expand(b, -1)
-            context = self.observation(images[:, self.view_ids], ids, qpos)
+            context = self.observation(to_float(raw[:, self.view_ids]), ids, qpos, keys=keys)
             out["action"], logs = self.decoder.loss(context, qpos, actions, is_pad)
             total = out["action"]
         else:
             # Step 1: a uniformly drawn view v_t gives C_t and L_action(t).
-            v_t = torch.randint(len(self.cameras), (b,), device=images.device)
-            context = self.observation(images[arange, v_t].unsqueeze(1), v_t[:, None], qpos)
+            v_t = torch.randint(len(self.cameras), (b,), device=raw.device)
+            context = self.observation(to_float(raw[arange, v_t]).unsqueeze(1), v_t[:, None], qpos, keys=keys)
             out["action"], logs = self.decoder.loss(context, qpos, actions, is_pad)
-            # Step 2: the selector picks the next view from (C_t, a_{t:t+T-1}) via the STE.
-            next_images = to_float(batch["next_images"])
-            next_qpos, next_actions, next_pad = self._normalized(batch, "next_")
+            nxt = self._next_chunk(batch)
             if int(self.stage) >= 2:
-                logits = self.selector(context, actions)
-                y, probs, choice = straight_through(
-                    logits,
-                    temperature=self.hparams.temperature,
-                    gumbel=self.hparams.gumbel,
-                    epsilon=self.hparams.epsilon,
-                    training=self.training,
+                # Steps 2-3: the objective chooses the next view and says what trains psi.
+                sel = self.objective(
+                    self.selector, self.decoder, context, actions, nxt, self.explore, self.training
                 )
-                # Step 3: o_{t+T} = y . O_{t+T}: the gradient reaches psi through the chosen image.
-                next_view = select_view(y, next_images).unsqueeze(1)
-                if self.hparams.entropy_weight:
-                    out["usage_entropy"] = usage_entropy(probs)
-                if self.hparams.balance_weight:
-                    out["load_balance"] = load_balance(probs, y.detach())
+                out["next_action"], choice = sel.next_action, sel.choice
+                out.update({f"selector/{k}": v for k, v in sel.logs.items()})
+                if sel.selector_loss is not None:
+                    out["selector_loss"] = sel.selector_loss
+                out.update(self._anti_collapse(context, actions))
             else:
-                choice = torch.randint(len(self.cameras), (b,), device=images.device)
-                next_view = next_images[arange, choice].unsqueeze(1)
-            next_context = self.observation(next_view, choice[:, None], next_qpos)
-            out["next_action"], _ = self.decoder.loss(next_context, next_qpos, next_actions, next_pad)
+                # Stage one: a uniformly drawn next view, the selector frozen and unused.
+                choice = torch.randint(len(self.cameras), (b,), device=raw.device)
+                out["next_action"], _ = self.decoder.loss(
+                    nxt.context_of(choice), nxt.qpos, nxt.actions, nxt.is_pad
+                )
             total = out["action"] + self.hparams.lambda1 * out["next_action"]
+            if "selector_loss" in out:  # trains psi only (its input is detached)
+                total = total + out["selector_loss"]
             if "usage_entropy" in out:  # maximise batch-level view entropy against collapse
                 total = total - self.hparams.entropy_weight * out["usage_entropy"]
             if "load_balance" in out:
                 total = total + self.hparams.balance_weight * out["load_balance"]
             out["choice"] = choice.detach()
         if self.hparams.lambda2:
-            mae = self.observation.mae_loss(images, qpos)
+            mae = self.observation.mae_loss(to_float(raw), qpos)
             if mae is not None:
                 out["mae"] = mae
                 total = total + self.hparams.lambda2 * mae
         out["total"] = total
         out.update({f"decoder/{k}": v for k, v in logs.items()})
+        return out
+
+    def _anti_collapse(self, context: torch.Tensor, actions: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The usage-entropy and load-balance terms, from a selector pass on a detached C_t (psi only)."""
+        hp = self.hparams
+        if not (hp.entropy_weight or hp.balance_weight):
+            return {}
+        _, probs, choice = self.explore.choose(self.selector(context.detach(), actions), self.training)
+        out = {}
+        if hp.entropy_weight:
+            out["usage_entropy"] = usage_entropy(probs)
+        if hp.balance_weight:
+            out["load_balance"] = load_balance(probs, choice)
         return out
 
     def training_step(self, batch: ChunkBatch, batch_idx: int) -> torch.Tensor:
@@ -419,11 +537,17 @@ class PolicyModule(L.LightningModule):
                 if k != "choice":
                     self.log(f"val/{k}" if k != "total" else "val/loss", v, batch_size=bs, sync_dist=True)
             if batch_idx < self.hparams.val_sample_batches:
-                # Loss does not predict success; the sampled chunk's error is a closer proxy.
-                pred = self.predict_chunk(batch)
-                err = (pred - batch["actions"].float()).abs()
+                # Loss does not predict success; the sampled chunk's error is a closer proxy. A policy
+                # that chooses its camera is measured on each camera it can be given.
                 keep = ~batch["is_pad"].bool()
-                self.log("val/action_l1", err[keep].mean(), batch_size=bs, sync_dist=True)
+                for cam in self.cameras if self.selecting else [None]:
+                    view = None if cam is None else self.cameras.index(cam)
+                    err = (self.predict_chunk(batch, view=view) - batch["actions"].float()).abs()[keep]
+                    self.val_l1["all"].update(err)
+                    if cam is not None:
+                        self.val_l1[cam].update(err)
+                        self.log(f"val/action_l1/{cam}", self.val_l1[cam], batch_size=bs)
+                self.log("val/action_l1", self.val_l1["all"], batch_size=bs)
 
     # -- inference ------------------------------------------------------------------------------------
     def ema_weights(self):
@@ -435,17 +559,19 @@ class PolicyModule(L.LightningModule):
         return self.ema.average_parameters(self.networks())
 
     @torch.no_grad()
-    def predict_chunk(self, batch: ChunkBatch, generator: torch.Generator | None = None) -> torch.Tensor:
+    def predict_chunk(
+        self, batch: ChunkBatch, generator: torch.Generator | None = None, view: int | None = None
+    ) -> torch.Tensor:
         """Sample an action chunk (B, T, A) in physical units for chunk t of ``batch``.
 
-        Fixed-view methods see their views; MAE-Select sees the first camera of each sample.
+        Fixed-view methods see their views; MAE-Select sees camera ``view`` (index; default 0).
         """
         images = to_float(batch["images"])
         b = images.shape[0]
         ids = (
             self.view_ids.expand(b, -1)
             if not self.selecting
-            else torch.zeros(b, 1, dtype=torch.long, device=images.device)
+            else torch.full((b, 1), view or 0, dtype=torch.long, device=images.device)
         )
         views = images[torch.arange(b, device=images.device)[:, None], ids]
         qpos = self.normalizer.normalize("qpos", batch["qpos"].float())

@@ -27,11 +27,24 @@ from maeselect.models.mvmae import MVMAE
 
 
 class ObservationEncoder(nn.Module):
-    """Base: ``forward(views, view_ids, qpos) -> (B, N, out_dim)``; ``mae_loss`` when it has one."""
+    """Base: ``forward(views, view_ids, qpos) -> (B, N, out_dim)``; ``mae_loss`` when it has one.
+
+    ``keys`` (B,) int64, optional: one id per sample of the frame the views come from (episode, time
+    and whether qpos was hidden), so that an encoder with a context cache can reuse what it computed
+    for that frame; every other encoder ignores it.
+    """
 
     out_dim: int
+    frozen: bool = False
+    """True when nothing in the encoder trains (its contexts carry no gradient)."""
 
-    def forward(self, views: torch.Tensor, view_ids: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self,
+        views: torch.Tensor,
+        view_ids: torch.Tensor,
+        qpos: torch.Tensor,
+        keys: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         raise NotImplementedError
 
     def mae_loss(self, images: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor | None:
@@ -91,7 +104,14 @@ class MAEContext(ObservationEncoder):
         mae_ckpt: path of a pretraining checkpoint (``configs/mae/<task>.yaml``); null builds a fresh
             MV-MAE from ``mvmae`` (smoke tests and the CPU overlay only).
         mvmae: MVMAE keyword options when ``mae_ckpt`` is null.
-        freeze: keep phi fixed (the paper fine-tunes it; off by default).
+        freeze: keep phi fixed (the paper fine-tunes it; off by default). The contexts are then
+            computed under ``no_grad`` (no backward through the MV-MAE) and there is no L_MAE.
+        cache: keep every context computed for a frame key (see :class:`ObservationEncoder`) in RAM
+            and reuse it; needs ``freeze`` (a trained phi would make the cache stale).
+
+    ``mae_ids`` maps our camera index to the MV-MAE's view id (its view embeddings follow the camera
+    order it was pretrained with). It is saved in the state dict: a policy rebuilt from its checkpoint
+    without the pretraining file keeps the order its MV-MAE was trained with.
     """
 
     def __init__(
@@ -102,25 +122,57 @@ class MAEContext(ObservationEncoder):
         mae_ckpt: str | None = None,
         mvmae: dict | None = None,
         freeze: bool = False,
+        cache: bool = False,
     ):
         super().__init__()
+        if cache and not freeze:
+            raise ValueError(
+                "model.init_args.context_cache needs model.init_args.freeze_mae: true "
+                "(contexts of an MV-MAE that trains change every step)"
+            )
         self.mae, mae_cameras = _build_mvmae(cameras, image_size, state_dim, mae_ckpt, mvmae)
-        # Our view index -> the MV-MAE's view id (its view embeddings follow its own camera order).
-        self.register_buffer(
-            "mae_ids", torch.tensor([mae_cameras.index(c) for c in cameras]), persistent=False
-        )
+        self.mae_cameras = list(mae_cameras)
+        self.register_buffer("mae_ids", torch.tensor([mae_cameras.index(c) for c in cameras]))
         self.out_dim = self.mae.context_dim
+        self.frozen = bool(freeze)
         if freeze:
             self.mae.requires_grad_(False)
+        self.cache: dict[tuple[int, tuple[int, ...]], torch.Tensor] | None = {} if cache else None
 
-    def forward(self, views: torch.Tensor, view_ids: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor:
+    def _context(self, views: torch.Tensor, view_ids: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor:
+        if self.frozen:
+            with torch.no_grad():
+                return self.mae.context(views, self.mae_ids[view_ids], qpos)
         return self.mae.context(views, self.mae_ids[view_ids], qpos)
 
-    def mae_loss(self, images: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor:
-        if images.shape[1] != self.mae.num_views:
-            # A policy on a camera subset cannot reconstruct the MV-MAE's full view set.
+    def forward(
+        self,
+        views: torch.Tensor,
+        view_ids: torch.Tensor,
+        qpos: torch.Tensor,
+        keys: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        if self.cache is None or keys is None:
+            return self._context(views, view_ids, qpos)
+        wanted = [(int(k), tuple(ids)) for k, ids in zip(keys.tolist(), view_ids.tolist(), strict=True)]
+        missing = [i for i, key in enumerate(wanted) if key not in self.cache]
+        if missing:
+            rows = torch.tensor(missing, device=views.device)
+            fresh = self._context(views[rows], view_ids[rows], qpos[rows]).to("cpu")
+            for i, ctx in zip(missing, fresh, strict=True):
+                self.cache[wanted[i]] = ctx
+        return torch.stack([self.cache[key] for key in wanted]).to(views.device)
+
+    def cache_bytes(self) -> int:
+        """RAM held by the context cache (0 without one)."""
+        return sum(t.numel() * t.element_size() for t in (self.cache or {}).values())
+
+    def mae_loss(self, images: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor | None:
+        if self.frozen or images.shape[1] != self.mae.num_views:
+            # Frozen: nothing to learn from it. A camera subset cannot reconstruct the full view set.
             return None
-        return self.mae(images, qpos).loss
+        # The MV-MAE reconstructs its views in its own order: put our cameras into it.
+        return self.mae(images[:, torch.argsort(self.mae_ids)], qpos).loss
 
 
 class MAEEncoderFeatures(MAEContext):
@@ -130,7 +182,16 @@ class MAEEncoderFeatures(MAEContext):
         super().__init__(cameras, image_size, state_dim, **kwargs)
         self.out_dim = self.mae.encoder_dim
 
-    def forward(self, views: torch.Tensor, view_ids: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self,
+        views: torch.Tensor,
+        view_ids: torch.Tensor,
+        qpos: torch.Tensor,
+        keys: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        if self.frozen:
+            with torch.no_grad():
+                return self.mae.encode(views, self.mae_ids[view_ids])
         return self.mae.encode(views, self.mae_ids[view_ids])
 
 
@@ -149,7 +210,13 @@ class ResNetObservation(ObservationEncoder):
         self.encoder = ResNetEncoder(num_views=len(cameras), **options)
         self.out_dim = self.encoder.out_dim
 
-    def forward(self, views: torch.Tensor, view_ids: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self,
+        views: torch.Tensor,
+        view_ids: torch.Tensor,
+        qpos: torch.Tensor,
+        keys: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         return self.encoder(views, view_ids)
 
 
@@ -169,12 +236,22 @@ def build_observation(
     mvmae: dict | None = None,
     resnet: dict | None = None,
     freeze_mae: bool = False,
+    context_cache: bool = False,
 ) -> ObservationEncoder:
     """The observation encoder ``kind`` (one of :data:`OBSERVATIONS`) with its own options."""
     if kind not in OBSERVATIONS:
         raise ValueError(f"model.init_args.observation {kind!r} is not one of {sorted(OBSERVATIONS)}")
     if kind == "resnet":
+        if context_cache:
+            raise ValueError("model.init_args.context_cache is for MV-MAE observations, not resnet")
         return ResNetObservation(cameras, image_size, state_dim, resnet=resnet)
+    if context_cache and kind != "mae_context":
+        raise ValueError(f"model.init_args.context_cache is for observation: mae_context, not {kind}")
+    if kind == "mae_context":
+        return MAEContext(
+            cameras, image_size, state_dim, mae_ckpt=mae_ckpt, mvmae=mvmae, freeze=freeze_mae,
+            cache=context_cache,
+        )
     return OBSERVATIONS[kind](
         cameras, image_size, state_dim, mae_ckpt=mae_ckpt, mvmae=mvmae, freeze=freeze_mae
     )

@@ -48,7 +48,7 @@ def make_module(decoder: str = "diffusion", select: bool = True, observation: st
     module = PolicyModule(
         decoder=DECODERS[decoder],
         observation=observation,
-        mvmae=TINY_MAE,
+        mvmae=kw.pop("mvmae", TINY_MAE),
         resnet={"out_dim": 32},
         selector=selector,
         cameras=CAMERAS,

@@ -166,3 +166,18 @@ def test_policy_refuses_foreign_checkpoints(tmp_path):
         CheckpointPolicy.from_checkpoint(tmp_path / "nostats.ckpt")
     with pytest.raises(CheckpointError, match="does not exist"):
         CheckpointPolicy.from_checkpoint(tmp_path / "missing.ckpt")
+
+
+def test_validation_measures_every_camera_a_selecting_policy_can_see(bin_data, tmp_path):
+    L.seed_everything(0)
+    dm = datamodule(bin_data)
+    t = trainer(tmp_path, 1)
+    module = sim_module(objective="counterfactual", freeze_mae=True, context_cache=True)
+    t.fit(module, dm)
+    m = t.callback_metrics
+    per_cam = [float(m[f"val/action_l1/{cam}"]) for cam in ("top", "left")]
+    assert all(np.isfinite(per_cam)) and all(v > 0 for v in per_cam)
+    # The overall figure is the mean over both cameras' (equally many) errors, aggregated by torchmetrics.
+    assert float(m["val/action_l1"]) == pytest.approx(sum(per_cam) / 2, rel=1e-5)
+    # The context cache filled while training a frozen MV-MAE, and validation reused its contexts.
+    assert module.observation.cache_bytes() > 0

@@ -134,17 +134,19 @@ class ACTDecoder(ActionDecoder):
         actions: torch.Tensor,
         is_pad: torch.Tensor,
         generator: torch.Generator | None = None,
+        reduction: str = "mean",
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """L1 on the non-padded steps + ``kl_weight`` * KL; logs ``l1`` and ``kl``."""
         self.check_inputs(context, qpos, actions, is_pad)
         mu, logvar = self.posterior(qpos, actions, is_pad)
         z = mu + (0.5 * logvar).exp() * randn(tuple(mu.shape), like=mu, generator=generator)
         pred = self.decode(z, context, qpos)
-        l1 = masked_mean((pred - actions).abs().mean(-1), is_pad)
+        l1 = masked_mean((pred - actions).abs().mean(-1), is_pad, reduction)
         # KL(N(mu, sigma^2) || N(0, 1)) summed over latent dims, averaged over the batch (as ACT).
-        kl = (-0.5 * (1 + logvar - mu.pow(2) - logvar.exp())).sum(-1).mean()
+        kl = (-0.5 * (1 + logvar - mu.pow(2) - logvar.exp())).sum(-1)
+        kl = kl.mean() if reduction == "mean" else kl
         loss = l1 + self.kl_weight * kl
-        return loss, {"l1": l1.detach(), "kl": kl.detach()}
+        return loss, {"l1": l1.detach().mean(), "kl": kl.detach().mean()}
 
     @torch.no_grad()
     def sample(

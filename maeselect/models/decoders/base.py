@@ -52,6 +52,7 @@ class ActionDecoder(nn.Module, abc.ABC):
         actions: torch.Tensor,
         is_pad: torch.Tensor,
         generator: torch.Generator | None = None,
+        reduction: str = "mean",
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """Training loss of one chunk.
 
@@ -61,9 +62,13 @@ class ActionDecoder(nn.Module, abc.ABC):
             actions: (B, T, A) normalised target chunk.
             is_pad: (B, T) bool, True past the episode's end; those steps are excluded from the loss.
             generator: optional source of the loss's randomness (noise, timesteps, latent samples).
+                Two calls with generators in the same state draw the same randomness: that is how
+                the cameras of one chunk are compared with common random numbers.
+            reduction: ``mean`` (a scalar, the mean over every non-padded step of the batch) or
+                ``none`` (B,): each sample's own mean over its non-padded steps.
 
         Returns:
-            ``(loss, logs)``: a scalar to minimise and named scalar parts of it (detached) for logging.
+            ``(loss, logs)``: the loss to minimise and named scalar parts of it (detached) for logging.
         """
 
     @abc.abstractmethod
@@ -103,12 +108,20 @@ class ActionDecoder(nn.Module, abc.ABC):
             )
 
 
-def masked_mean(per_step: torch.Tensor, is_pad: torch.Tensor) -> torch.Tensor:
+REDUCTIONS = ("mean", "none")
+
+
+def masked_mean(per_step: torch.Tensor, is_pad: torch.Tensor, reduction: str = "mean") -> torch.Tensor:
     """Mean of ``per_step`` (B, T) over the steps where ``is_pad`` (B, T) is False.
 
-    A batch whose steps are all padding gives 0 (with a gradient path), not NaN.
+    ``reduction="mean"``: one scalar over the whole batch; ``"none"``: (B,), each sample's own mean.
+    Steps that are all padding give 0 (with a gradient path), not NaN.
     """
+    if reduction not in REDUCTIONS:
+        raise ValueError(f"reduction must be one of {', '.join(REDUCTIONS)}; got {reduction!r}")
     valid = (~is_pad).to(per_step.dtype)
+    if reduction == "none":
+        return (per_step * valid).sum(-1) / valid.sum(-1).clamp(min=1.0)
     return (per_step * valid).sum() / valid.sum().clamp(min=1.0)
 
 

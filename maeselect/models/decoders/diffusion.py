@@ -168,6 +168,7 @@ class DiffusionDecoder(ActionDecoder):
         actions: torch.Tensor,
         is_pad: torch.Tensor,
         generator: torch.Generator | None = None,
+        reduction: str = "mean",
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """MSE to the noise (or, with ``prediction_type: sample``, to the clean chunk) on the non-padded
         steps; see :meth:`ActionDecoder.loss`."""
@@ -180,8 +181,8 @@ class DiffusionDecoder(ActionDecoder):
         noisy = self.train_scheduler.add_noise(clean, noise, k)
         pred = self.denoiser(noisy, k, self.denoiser.condition(context, qpos))
         target = noise if self.prediction_type == "epsilon" else clean
-        loss = masked_mean(((pred - target) ** 2).mean(-1), is_pad)
-        return loss, {"mse": loss.detach()}
+        loss = masked_mean(((pred - target) ** 2).mean(-1), is_pad, reduction)
+        return loss, {"mse": loss.detach().mean()}
 
     @torch.no_grad()
     def sample(
