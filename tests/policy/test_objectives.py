@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from policy_parts import A, CAMERAS, DECODERS, TINY_MAE, H, S, T, make_batch, make_module
+from policy_parts import CAMERAS, DECODERS, TINY_MAE, A, H, S, T, make_batch, make_module
 
 from maeselect.models.objectives import Counterfactual
 
