@@ -21,7 +21,9 @@ def _grads(module, loss: torch.Tensor) -> dict[str, float]:
     return out
 
 
-@pytest.mark.parametrize("term, option", [("load_balance", "balance_weight"), ("usage_entropy", "entropy_weight")])
+@pytest.mark.parametrize(
+    "term, option", [("load_balance", "balance_weight"), ("usage_entropy", "entropy_weight")]
+)
 def test_anti_collapse_terms_reach_only_the_selector(term, option):
     torch.manual_seed(0)
     module = make_module(**{option: 0.1})
