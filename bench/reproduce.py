@@ -10,6 +10,12 @@ same fixed seeds:
   MAE-Diffusion rows are those of ``table1`` (the same run, trained once);
 - ``anticollapse`` / ``anticollapse_act``: MAE-Select (diffusion / ACT decoder) with each of the
   selector's anti-collapse options, each a separately labelled row.
+- ``selection`` (issue 18): the view-agnostic policy (MAE-Select with the selector never switched
+  on, evaluated on each camera), and MAE-Select with each selector objective: the counterfactual
+  comparison (theta on the chosen camera, or on every camera) and the straight-through estimator
+  in context space.
+- ``fast`` (issue 19): the same rows, MAE-Diffusion on each camera and the paper's MAE-Select on the
+  frozen-MV-MAE path (``FAST``), for the side-by-side check against the paper's path.
 
 Every row is a configuration of the same experiment configs (``configs/<task>_<method>.yaml``) plus
 ``configs/cpu.yaml`` plus this benchmark's fixed CPU size (``bench/repro_cpu.yaml``: image size,
@@ -57,7 +63,9 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "bench" / "results"
 SIZE_FILE = ROOT / "bench" / "repro_cpu.yaml"
-TABLES = ("table1", "table2", "table3", "anticollapse", "anticollapse_act")
+TABLES = ("table1", "table2", "table3", "anticollapse", "anticollapse_act", "selection", "fast")
+FAST = ("--model.init_args.freeze_mae=true", "--model.init_args.context_cache=true")
+"""The frozen-MV-MAE fast path (issue 19): contexts under no_grad, no L_MAE, each frame's context once."""
 
 
 @dataclass(frozen=True)
@@ -77,6 +85,9 @@ class Row:
     """Extra ``cli.py fit`` arguments of this row (a decoder config, an anti-collapse option)."""
     column: str = ""
     """The table column (``top``, ``both``, ``select``)."""
+    evals: tuple[str, ...] = ()
+    """Cameras to force, one evaluation each, instead of the policy's own choice (a view-agnostic
+    policy, whose selector never trained); the first is the row's headline result."""
 
 
 @dataclass
@@ -141,6 +152,24 @@ def plan(task: str, tables: list[str]) -> Plan:
                         "select",
                     )
                 )
+        elif table in ("selection", "fast"):
+            fast = FAST if table == "fast" else ()
+            pre, tag = ("f_", " [frozen MV-MAE]") if fast else ("", "")
+            m = "--model.init_args."
+            if fast:
+                for c in cams:
+                    p.rows.append(Row(f"f_mae_diffusion_{c}", table, "mae_diffusion", f"MAE-Diffusion{tag}",
+                                      (c,), fast, c))
+            p.rows.append(Row(f"{pre}mae_agnostic", table, "mae_select", f"One policy for every view{tag}",
+                              None, (*fast, f"{m}stage_two_at=1.0"), "select", tuple(cams)))
+            for key, label, opt in (
+                ("cf", "counterfactual, theta on the chosen view", (f"{m}objective=counterfactual",)),
+                ("cf_all", "counterfactual, theta on every view",
+                 (f"{m}objective=counterfactual", f"{m}objective_args={{train_views: all}}")),
+                ("ctx", "straight-through in context space", (f"{m}objective_args={{space: context}}",)),
+            ):
+                p.rows.append(Row(f"{pre}mae_select_{key}", table, "mae_select", f"MAE-Select, {label}{tag}",
+                                  None, (*fast, *opt), "select"))
         else:
             raise SystemExit(f"reproduce: unknown table {table!r}; choose from {', '.join(TABLES)}")
     seen: dict[str, Row] = {}
@@ -462,29 +491,34 @@ def run_row(task: str, row: Row, work: Path, s: dict, mae: dict | None, threads:
         raise RuntimeError(f"{row.key}: expected one last.ckpt under {run_dir}, found {found}")
     ckpt = found[0]
     steps, epochs = steps_of(ckpt), s["policy"]["trainer"]["max_epochs"]
-    out = work / "eval" / row.key
     ev = s["eval"]
-    eval_s = run_logged(
-        [
-            sys.executable,
-            str(ROOT / "cli.py"),
-            "eval",
-            "--ckpt_path",
-            str(ckpt),
-            "--episodes",
-            str(ev["episodes"]),
-            "--seed",
-            str(ev["seed"]),
-            "--out",
-            str(out),
-            "--no-progress",
-            "--fresh",
-        ],
-        work / "logs" / f"{row.key}.eval.txt",
-        work,
-        threads,
-    )
-    report = json.loads((out / "eval.json").read_text())
+    eval_s, reports = 0.0, {}
+    for view in row.evals or (None,):
+        name = row.key if view is None else f"{row.key}@{view}"
+        eval_s += run_logged(
+            [
+                sys.executable,
+                str(ROOT / "cli.py"),
+                "eval",
+                "--ckpt_path",
+                str(ckpt),
+                "--episodes",
+                str(ev["episodes"]),
+                "--seed",
+                str(ev["seed"]),
+                "--out",
+                str(work / "eval" / name),
+                "--no-progress",
+                "--fresh",
+                *(["--views", view] if view else []),
+            ],
+            work / "logs" / f"{name}.eval.txt",
+            work,
+            threads,
+        )
+        reports[view] = json.loads((work / "eval" / name / "eval.json").read_text())
+    out = work / "eval" / row.key
+    report = next(iter(reports.values()))
     vc = report["view_counts"]
     pictures = {}
     if row.views is None and (out / "views.png").exists():  # the chosen views, kept with the results
@@ -510,10 +544,17 @@ def run_row(task: str, row: Row, work: Path, s: dict, mae: dict | None, threads:
         "val_action_l1": final_val_l1(run_dir),
         "threads": threads,
         "eval_seeds": [ev["seed"], ev["seed"] + ev["episodes"] - 1],
+        **({"view_evals": {v: summary(r) for v, r in reports.items()}} if row.evals else {}),
         "command": shlex.join(["python", *[a.replace(str(ROOT) + "/", "") for a in cmd[1:]]]),
         "commit": started_at,
         "finished": time.strftime("%Y-%m-%d %H:%M:%S"),
     }
+
+
+def summary(report: dict) -> dict:
+    """The figures of one evaluation that a table cell needs."""
+    keys = ("successes", "n_episodes", "success_rate", "ci95", "stage_fractions")
+    return {k: report[k] for k in keys}
 
 
 # ------------------------------------------------------------------------------------------ results
@@ -661,9 +702,21 @@ def stages_cell(r: dict) -> str:
     return " / ".join(f"{100 * v:.0f}" for v in r["stage_fractions"].values())
 
 
+def expand_view_evals(rows: dict) -> dict:
+    """Rows evaluated on each camera in turn (``view_evals``) become one entry per camera column."""
+    out = {}
+    for key, r in rows.items():
+        if not r.get("view_evals"):
+            out[key] = r
+            continue
+        for view, ev in r["view_evals"].items():
+            out[f"{key}@{view}"] = {**r, **ev, "column": view, "views": [view]}
+    return out
+
+
 def table_md(table: str, results: list[dict], cell=pct) -> list[str]:
     """A paper-style table: one row label, one column per (task, view); ``cell`` formats a row."""
-    results = [{**d, "rows": current(d)} for d in results]
+    results = [{**d, "rows": expand_view_evals(current(d))} for d in results]
     cols = []
     for d in results:
         if not any(r["table"] == table for r in d["rows"].values()):  # borrowed rows alone: no column
@@ -713,6 +766,8 @@ def benchmarks_md(results: list[dict], charts: dict[str, Path | None]) -> str:
         "table3": "Table 3: MAE-Encoder against MAE-Diffusion",
         "anticollapse": "MAE-Select's anti-collapse options (item 3 of issue 7)",
         "anticollapse_act": "MAE-Select (ACT) with each anti-collapse option (item 3 of issue 7)",
+        "selection": "Selector objectives and the view-agnostic policy (issue 18)",
+        "fast": "The frozen-MV-MAE fast path against the paper's path (issue 19)",
     }
     for table, title in titles.items():
         lines = table_md(table, results)
