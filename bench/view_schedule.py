@@ -1,0 +1,136 @@
+"""Closed-loop headroom of view choice: drive one policy with hand-made camera schedules (issue 18, 2.4).
+
+If no schedule of cameras beats the best fixed camera in closed loop, no selector can do better
+with the same policy. The policy is a view-choosing checkpoint (best: the view-agnostic policy,
+MAE-Select trained with its selector never switched on, so it acts on every camera); its own
+choice is replaced by a schedule:
+
+- ``fixed:<cam>``: that camera on every chunk (the fixed-view rows of this policy);
+- ``grasp:<a>><b>``: camera ``a`` until the policy's chunk closes the gripper, ``b`` from the next
+  chunk on (the gripper is the last action dimension; "closed" is below the centre of its
+  training-statistics range). Only what a deployed policy knows is used;
+- ``time:<k>:<a>><b>``: ``a`` for the first ``k`` chunks, then ``b``.
+
+    .venv/bin/python bench/view_schedule.py --ckpt <last.ckpt> --schedules 'fixed:top,grasp:top>left'
+
+Each schedule is evaluated on the same seeds (default 100000..100049) and written to
+``bench/results/view_schedule_<task>_<name>.json`` as soon as it finishes (a rerun skips finished
+schedules of the same checkpoint).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+RESULTS = ROOT / "bench" / "results"
+
+
+class Scheduled:
+    """A view-choosing policy whose next camera comes from a schedule instead of its selector."""
+
+    def __init__(self, policy, spec: str):
+        self.policy, self.spec = policy, spec
+        cams = list(policy.cameras)
+        kind, _, rest = spec.partition(":")
+        if kind == "fixed":
+            self.first = self.then = rest
+            self.switch = None
+        elif kind in ("grasp", "time"):
+            self.k = None
+            if kind == "time":
+                k, _, rest = rest.partition(":")
+                self.k = int(k)
+            self.first, _, self.then = rest.partition(">")
+            self.switch = kind
+        else:
+            raise SystemExit(f"--schedules {spec!r}: give fixed:<cam>, grasp:<a>><b> or time:<k>:<a>><b>")
+        bad = [c for c in (self.first, self.then) if c not in cams]
+        if bad:
+            raise SystemExit(f"--schedules {spec!r}: camera(s) {bad} are not among the policy's {cams}")
+        # The normaliser's centre of the gripper action: the middle of its range with min-max scaling.
+        self.closed_below = float(policy.module.normalizer.action_offset[-1])
+
+    def __getattr__(self, name):
+        return getattr(self.policy, name)
+
+    @property
+    def selecting(self) -> bool:
+        return True
+
+    def reset(self, seed: int) -> list[str]:
+        self.policy.reset(seed)
+        self.chunks, self.switched = 0, False
+        return [self.first]
+
+    def act(self, obs):
+        out = self.policy.act(obs)
+        self.chunks += 1
+        if self.switch == "grasp":
+            self.switched = self.switched or bool(np.asarray(out.actions)[:, -1].min() < self.closed_below)
+        elif self.switch == "time":
+            self.switched = self.chunks >= self.k
+        out.next_views = [self.then if self.switched else self.first]
+        return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--ckpt", required=True, help="a view-choosing policy checkpoint")
+    ap.add_argument("--schedules", required=True, help="comma-separated schedules (see the module doc)")
+    ap.add_argument("--name", help="result name (default: the run folder's name)")
+    ap.add_argument("--episodes", type=int, default=50)
+    ap.add_argument("--seed", type=int, default=100_000, help="first evaluation seed (100000)")
+    ap.add_argument("--work", default=str(ROOT / "repro"), help="where the evaluations' folders go")
+    a = ap.parse_args(argv)
+    from maeselect.eval.rollout import evaluate
+    from maeselect.policy import CheckpointPolicy
+
+    policy = CheckpointPolicy.from_checkpoint(a.ckpt)
+    task = policy.task
+    name = a.name or Path(a.ckpt).parts[-4]
+    out = RESULTS / f"view_schedule_{task}_{name}.json"
+    done = json.loads(out.read_text()) if out.exists() else {}
+    if done.get("checkpoint") != a.ckpt or done.get("seeds") != [a.seed, a.seed + a.episodes - 1]:
+        done = {
+            "checkpoint": a.ckpt,
+            "task": task,
+            "seeds": [a.seed, a.seed + a.episodes - 1],
+            "schedules": {},
+        }
+    for spec in a.schedules.split(","):
+        if spec in done["schedules"]:
+            continue
+        wrapped = Scheduled(policy, spec)
+        folder = Path(a.work) / task / "eval" / f"{name}@{spec.replace(':', '_').replace('>', '-')}"
+        rep = evaluate(
+            wrapped,
+            task,
+            range(a.seed, a.seed + a.episodes),
+            folder,
+            progress=True,
+            resume=False,
+            checkpoint=a.ckpt,
+        )
+        keys = ("successes", "n_episodes", "success_rate", "ci95", "stage_fractions", "view_counts")
+        done["schedules"][spec] = {k: rep[k] for k in keys}
+        done["command"] = "python bench/view_schedule.py " + " ".join(
+            argv if argv is not None else sys.argv[1:]
+        )
+        tmp = out.with_name(f".{out.name}.tmp")
+        tmp.write_text(json.dumps(done, indent=1))
+        os.replace(tmp, out)
+        print(f"{spec}: {rep['successes']}/{rep['n_episodes']} {rep['ci95']}", flush=True)
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
