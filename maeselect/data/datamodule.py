@@ -1,4 +1,5 @@
-"""The Lightning DataModule over a directory of ACT-layout HDF5 episodes.
+"""The Lightning DataModule over a directory of demonstrations: ACT-layout HDF5 episodes or a LeRobot
+v3.0 dataset (``format``; :mod:`maeselect.data.reader` says how a format plugs in).
 
 Lifecycle:
 
@@ -6,6 +7,9 @@ Lifecycle:
   ``*.hdf5``, fewer than ``episodes`` or an interrupted collection, and ``task`` is set, runs the
   scripted expert through ``maeselect.sim.collect`` (which extends a shorter collection); then
   validates every episode (:func:`maeselect.data.episodes.scan_episodes`).
+- Unset ``cameras`` are read from the data (every camera of the dataset, sorted); the state and action
+  dimensions and the episode count always are, and :meth:`ChunkDataModule.inferred` reports them
+  (one log line says what was inferred).
 - :meth:`ChunkDataModule.setup` (every rank): validates (once per process), keeps the first
   ``episodes`` usable episodes (by file name; all with ``episodes: null``), splits them by episode
   with ``split_seed``, computes or reads ``stats.json`` over the training episodes, fills
@@ -24,9 +28,10 @@ default) therefore continues with the batches, crops and model-side random draws
 masks, dropout) that the uninterrupted run would have used.
 
 Caching (``cache``): ``ram`` decodes, fits (resize / square crop) and keeps every episode's frames as
-uint8 in memory, once in ``setup`` in the main process, so forked DataLoader workers share the pages;
-``none`` reads and fits frames from the HDF5 file per sample; ``auto`` picks ``ram`` when the fitted
-frames of all episodes fit in ``ram_budget_gb``.
+uint8 in memory, once in ``setup`` in the main process, so forked DataLoader workers share the pages
+(video is decoded once, here); ``none`` reads and fits frames per sample (for video: a seek and a
+decode per sample, slow); ``auto`` picks ``ram`` when the fitted frames of all episodes fit in
+``ram_budget_gb``.
 """
 
 from __future__ import annotations
@@ -43,7 +48,15 @@ import torch
 from torch.utils.data import DataLoader
 
 from maeselect.data.dataset import ChunkPairDataset, load_episode_images
-from maeselect.data.episodes import DatasetError, EpisodeInfo, list_episodes, read_meta, scan_episodes
+from maeselect.data.reader import (
+    FORMAT_CHOICES,
+    DatasetError,
+    EpisodeInfo,
+    EpisodeReader,
+    detect_format,
+    open_reader,
+    scan_episodes,
+)
 from maeselect.data.sampler import EpochShuffleSampler
 from maeselect.data.stats import load_or_compute_stats
 
@@ -78,11 +91,13 @@ def _valid_tasks() -> list[str]:
 
 
 class ChunkDataModule(pl.LightningDataModule):
-    """Consecutive chunk pairs ``(D_t, D_{t+T})`` from a directory of ACT-layout HDF5 episodes.
+    """Consecutive chunk pairs ``(D_t, D_{t+T})`` from a directory of demonstrations.
 
     Args:
-        data_dir: directory of ``*.hdf5`` episodes (sorted by name = episode index).
-        cameras: the camera set V, in view-index order (names of ``/observations/images/<camera>``).
+        data_dir: directory of ``*.hdf5`` episodes (sorted by name = episode index), or the root of a
+            LeRobot v3.0 dataset (the folder holding ``meta/info.json``).
+        cameras: the camera set V, in view-index order (names of ``/observations/images/<camera>``
+            in HDF5, ``observation.images.<camera>`` in LeRobot); ``None``: every camera of the data.
         chunk_size: T; episodes shorter than 2T steps are bad input.
         image_size: side the stored frames are fitted to (resize, see ``square_crop``).
         crop_size: side of the crop applied after fitting; ``None`` keeps ``image_size``.
@@ -104,12 +119,14 @@ class ChunkDataModule(pl.LightningDataModule):
         random_crop: random crop in training (off: centre crop in training too).
         square_crop: centre-crop non-square frames to a square before resizing (keeps the aspect
             ratio); off, the whole frame is squeezed to a square.
+        format: ``auto`` (LeRobot when ``data_dir/meta/info.json`` exists, else ACT HDF5),
+            ``act_hdf5`` or ``lerobot``.
     """
 
     def __init__(
         self,
         data_dir: str,
-        cameras: list[str],
+        cameras: list[str] | None = None,
         chunk_size: int = 100,
         image_size: int = 96,
         crop_size: int | None = None,
@@ -127,6 +144,7 @@ class ChunkDataModule(pl.LightningDataModule):
         skip_bad_episodes: bool = False,
         random_crop: bool = True,
         square_crop: bool = True,
+        format: str = "auto",
     ):
         super().__init__()
         if isinstance(cameras, str):
@@ -151,11 +169,16 @@ class ChunkDataModule(pl.LightningDataModule):
             raise ValueError(f"val_fraction must be in [0, 1); got {val_fraction!r}")
         if cache not in CACHE_MODES:
             raise ValueError(f"cache {cache!r} is not one of {CACHE_MODES}")
+        if format not in FORMAT_CHOICES:
+            raise ValueError(f"data.format {format!r} is not one of {list(FORMAT_CHOICES)}")
+        if cameras is not None and not cameras:
+            raise ValueError("data.cameras is empty: name the cameras, or leave it null to use all of them")
         if ram_budget_gb < 0:
             raise ValueError(f"ram_budget_gb must be >= 0; got {ram_budget_gb!r}")
         self.save_hyperparameters(logger=False)
         self.data_dir = Path(data_dir)
-        self.cameras = cameras
+        self.cameras = list(cameras) if cameras is not None else None
+        self.format = format
         self.chunk_size = chunk_size
         self.image_size = image_size
         self.crop_size = crop_size
@@ -185,6 +208,8 @@ class ChunkDataModule(pl.LightningDataModule):
         self.train_set: ChunkPairDataset | None = None
         self.val_set: ChunkPairDataset | None = None
         self._images: dict[int, np.ndarray] = {}
+        self._reader_obj: EpisodeReader | None = None
+        self._inferred_logged = False
         self._sampler: EpochShuffleSampler | None = None
         self._seed: int | None = None
         self._epoch = 0
@@ -200,6 +225,8 @@ class ChunkDataModule(pl.LightningDataModule):
         directory is an error.
         """
         reason = self._collection_needed()
+        if reason is not None and self._format() != "act_hdf5":
+            reason = None  # collect writes ACT HDF5 only; a LeRobot folder is read as it is
         if reason == "interrupted" and self.task is None:
             warnings.warn(f"{self.data_dir / 'meta.json'} says its collection was interrupted; training on "
                           "the episodes present (set task to finish collecting)", stacklevel=2)
@@ -215,7 +242,7 @@ class ChunkDataModule(pl.LightningDataModule):
                 self.task,
                 self.data_dir,
                 wanted,
-                cameras=self.cameras,
+                cameras=self.cameras,  # None: the task's own cameras
                 image_size=self.image_size,
                 seed=self.collect_seed,
                 workers=self.collect_workers,
@@ -227,7 +254,7 @@ class ChunkDataModule(pl.LightningDataModule):
         if self.train_set is not None:
             return
         infos = self._scan()
-        meta = read_meta(self.data_dir)
+        meta = self._reader().meta()
         if self.task is not None and meta.get("task") not in (None, self.task):
             raise DatasetError(
                 f"{self.data_dir / 'meta.json'} says the episodes are of task {meta['task']!r}, but the data "
@@ -247,6 +274,7 @@ class ChunkDataModule(pl.LightningDataModule):
             warnings.warn(f"only {len(infos)} episode in {self.data_dir}: no validation split", stacklevel=2)
         train = [infos[i] for i in self.train_ids]
         self.stats = load_or_compute_stats(self.data_dir, train, self.cameras)
+        self._log_inferred(infos)
         task = meta.get("task", self.task)
         if task is None:
             task = infos[0].attrs.get("task")
@@ -263,9 +291,9 @@ class ChunkDataModule(pl.LightningDataModule):
         self.cache_mode = self._resolve_cache(infos)
         if self.cache_mode == "ram":
             self._load_cache(infos)
-        common = dict(cameras=self.cameras, chunk_size=self.chunk_size, image_size=self.image_size,
-                      crop_size=self.crop_size, pairs=self.pairs, square_crop=self.square_crop,
-                      images=self._images)
+        common = dict(reader=self._reader(), cameras=self.cameras, chunk_size=self.chunk_size,
+                      image_size=self.image_size, crop_size=self.crop_size, pairs=self.pairs,
+                      square_crop=self.square_crop, images=self._images)
         self.train_set = ChunkPairDataset(train, self.train_ids, random_crop=self.random_crop, **common)
         if self.val_ids:
             self.val_set = ChunkPairDataset([infos[i] for i in self.val_ids], self.val_ids,
@@ -326,8 +354,56 @@ class ChunkDataModule(pl.LightningDataModule):
     # -- helpers --------------------------------------------------------------------------------
     @property
     def episode_paths(self) -> list[Path]:
-        """Paths of the validated episodes (index = the batch's ``episode`` field)."""
+        """Paths of the files holding the validated episodes (index = the batch's ``episode`` field;
+        in a LeRobot dataset many episodes share one file: see ``episode_infos[i].name``)."""
         return [e.path for e in self.episode_infos or []]
+
+    def inferred(self) -> dict:
+        """What the data says, for the options a config may leave unset: ``cameras`` (all of them
+        when ``cameras`` is None), ``state_dim``, ``action_dim``, ``episodes``, ``format``, ``fps``.
+
+        Reads one episode's arrays (HDF5) or the metadata (LeRobot); no full validation, so it is
+        cheap enough to call before the model is built (:mod:`maeselect.train` does).
+        """
+        reader = self._reader()
+        cameras = self.cameras if self.cameras is not None else self._all_cameras()
+        names = reader.list_episodes()
+        if not names:
+            raise DatasetError(self._no_data_message())
+        first = reader.read_episode(names[0], cameras, min_length=1)
+        episodes = self.episodes if self.episodes is not None else len(names)
+        return {"format": reader.format, "cameras": list(cameras), "state_dim": first.state_dim,
+                "action_dim": first.action_dim, "episodes": episodes,
+                "fps": int(reader.meta().get("fps", DEFAULT_FPS))}
+
+    def _format(self) -> str:
+        return self.format if self.format != "auto" else (detect_format(self.data_dir) or "act_hdf5")
+
+    def _reader(self) -> EpisodeReader:
+        if self._reader_obj is None:
+            self._reader_obj = open_reader(self.data_dir, self._format())
+        return self._reader_obj
+
+    def _all_cameras(self) -> list[str]:
+        cameras = self._reader().cameras()
+        if not cameras:
+            raise DatasetError(
+                f"data.cameras is null and {self.data_dir} offers no camera to read; name the cameras "
+                f"(expected {self._reader().layout})"
+            )
+        return cameras
+
+    def _log_inferred(self, infos: list[EpisodeInfo]) -> None:
+        if self._inferred_logged:
+            return
+        self._inferred_logged = True
+        said = [f"format {self._reader().format}"]
+        if self.hparams.get("cameras") is None:
+            said.append(f"cameras {self.cameras}")
+        said += [f"state_dim {infos[0].state_dim}", f"action_dim {infos[0].action_dim}"]
+        if self.episodes is None:
+            said.append(f"episodes {len(infos)}")
+        log.info("inferred from %s: %s", self.data_dir, ", ".join(said))
 
     def _loader(self, dataset: ChunkPairDataset, shuffle: bool, **kwargs) -> DataLoader:
         return DataLoader(
@@ -343,12 +419,14 @@ class ChunkDataModule(pl.LightningDataModule):
     def _collection_needed(self) -> str | None:
         if not self.data_dir.is_dir():
             return "missing"
-        if not list_episodes(self.data_dir):
+        reader = self._reader()
+        present = len(reader.list_episodes())
+        if not present:
             return "empty"
-        if read_meta(self.data_dir).get("complete") is False:
+        if reader.meta().get("complete") is False:
             return "interrupted"
         wanted = self.episodes
-        if self.task is not None and wanted is not None and len(list_episodes(self.data_dir)) < wanted:
+        if self.task is not None and wanted is not None and present < wanted:
             return "short"
         return None
 
@@ -356,8 +434,12 @@ class ChunkDataModule(pl.LightningDataModule):
         if self.episode_infos is None:
             if not self.data_dir.is_dir():
                 raise DatasetError(self._no_data_message())
+            if self._reader_obj is not None and self._reader_obj.format != self._format():
+                self._reader_obj = None  # collect just wrote into a folder that was missing
+            if self.cameras is None:
+                self.cameras = self._all_cameras()
             infos = scan_episodes(
-                self.data_dir, self.cameras, 2 * self.chunk_size, skip_bad=self.skip_bad_episodes,
+                self._reader(), self.cameras, 2 * self.chunk_size, skip_bad=self.skip_bad_episodes,
                 progress=True,
             )
             self.episode_infos = self._first_episodes(infos)
@@ -383,11 +465,14 @@ class ChunkDataModule(pl.LightningDataModule):
 
     def _no_data_message(self) -> str:
         state = "does not exist" if not self.data_dir.exists() else "contains no *.hdf5 episode files"
+        if self.data_dir.exists() and self._format() == "lerobot":
+            state = "is a LeRobot dataset without episodes"
         tasks = _valid_tasks()
         hint = f" (one of {tasks})" if tasks else ""
         return (
             f"data_dir {self.data_dir} {state} and no task is configured to generate it: point data_dir at a "
-            f"directory of ACT-layout episode_*.hdf5 files, or set task{hint} so prepare_data() "
+            f"directory of ACT-layout episode_*.hdf5 files or a LeRobot v3.0 dataset (meta/info.json), "
+            f"or set task{hint} so prepare_data() "
             "records scripted demonstrations there"
         )
 
@@ -407,16 +492,14 @@ class ChunkDataModule(pl.LightningDataModule):
     def _load_cache(self, infos: list[EpisodeInfo]) -> None:
         from tqdm import tqdm
 
-        from maeselect.data.episodes import H5Pool
-
-        pool = H5Pool()
+        reader = self._reader()
         try:
             for i, info in enumerate(tqdm(infos, desc="caching episodes", unit="episode", leave=False)):
                 if i not in self._images:
                     self._images[i] = load_episode_images(info, self.cameras, self.image_size,
-                                                          self.square_crop, pool)
+                                                          self.square_crop, reader)
         finally:
-            pool.close()
+            reader.close()  # handles must not be inherited by forked workers
 
 
 def _rng_states() -> dict:

@@ -6,8 +6,9 @@ without ``pairs`` every ``0 <= t <= L - 1`` is. A chunk ``a_{t:t+T-1}`` that run
 repeats the last action and marks those rows ``is_pad`` (as ACT does).
 
 Images come either from a RAM cache (``images[episode]``: (L, V, 3, S, S) uint8, already fitted to
-``image_size`` by :func:`maeselect.data.transforms.fit_frames`) or are read from the HDF5 file per
-sample through an :class:`~maeselect.data.episodes.H5Pool` and fitted on the fly.
+``image_size`` by :func:`maeselect.data.transforms.fit_frames`) or are read per sample through the
+format's :class:`~maeselect.data.reader.EpisodeReader` and fitted on the fly. Nothing here depends
+on the format the episodes are stored in.
 """
 
 from __future__ import annotations
@@ -16,22 +17,27 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from maeselect.data.episodes import EpisodeInfo, H5Pool
+from maeselect.data.reader import EpisodeInfo, EpisodeReader
 from maeselect.data.transforms import crop, crop_offsets, fit_frames
 
 
 def load_episode_images(
-    info: EpisodeInfo, cameras: list[str], image_size: int, square_crop: bool, pool: H5Pool, block: int = 64
+    info: EpisodeInfo,
+    cameras: list[str],
+    image_size: int,
+    square_crop: bool,
+    reader: EpisodeReader,
+    block: int = 64,
 ) -> np.ndarray:
     """All frames of ``info`` for ``cameras``, fitted: (L, V, 3, image_size, image_size) uint8.
 
-    Reads ``block`` frames at a time so a 480x640 episode never sits in memory as float.
+    Reads ``block`` frames at a time so a 480x640 episode never sits in memory unfitted.
     """
     out = np.empty((info.length, len(cameras), 3, image_size, image_size), dtype=np.uint8)
     for v, cam in enumerate(cameras):
         for start in range(0, info.length, block):
             stop = min(start + block, info.length)
-            out[start:stop, v] = fit_frames(pool.frames(info.path, cam, start, stop), image_size, square_crop)
+            out[start:stop, v] = fit_frames(reader.frames(info, cam, start, stop), image_size, square_crop)
     return out
 
 
@@ -41,6 +47,7 @@ class ChunkPairDataset(Dataset):
 
     Args:
         episodes: the validated episodes this dataset draws from (for example the training split).
+        reader: the format's reader the episodes came from (reads frames not in ``images``).
         episode_ids: their indices in the data module's episode list (the ``episode`` field).
         cameras: view order V.
         chunk_size: T.
@@ -56,6 +63,7 @@ class ChunkPairDataset(Dataset):
         self,
         episodes: list[EpisodeInfo],
         episode_ids: list[int],
+        reader: EpisodeReader,
         cameras: list[str],
         chunk_size: int,
         image_size: int,
@@ -77,7 +85,7 @@ class ChunkPairDataset(Dataset):
         self.pairs = pairs
         self.square_crop = square_crop
         self.images = images if images is not None else {}
-        self.pool = H5Pool()
+        self.reader = reader
         rows = []
         for pos, info in enumerate(self.episodes):
             n_t = info.length - chunk_size if pairs else info.length
@@ -96,7 +104,7 @@ class ChunkPairDataset(Dataset):
         if cached is not None:
             return cached[t]
         info = self.episodes[pos]
-        views = [fit_frames(self.pool.frames(info.path, c, t, t + 1), self.image_size, self.square_crop)[0]
+        views = [fit_frames(self.reader.frames(info, c, t, t + 1), self.image_size, self.square_crop)[0]
                  for c in self.cameras]
         return np.stack(views)
 
@@ -132,4 +140,4 @@ class ChunkPairDataset(Dataset):
         return sample
 
     def close(self) -> None:
-        self.pool.close()
+        self.reader.close()

@@ -1,10 +1,11 @@
-"""Reading and validating ACT-layout HDF5 episodes.
+"""The ``act_hdf5`` format: reading and validating ACT-layout HDF5 episodes (:class:`ACTHDF5Reader`).
 
 An episode file holds ``/observations/qpos`` (L, S), ``/action`` (L, A) and one
 ``/observations/images/<camera>`` (L, H, W, 3) uint8 dataset per camera (``/observations/qvel`` is
-written by ``collect`` but not needed for training). :func:`scan_episodes` checks every file of a
-directory before training starts, so a bad file is reported by name instead of surfacing as a
-wrongly shaped batch or a crash inside a DataLoader worker.
+written by ``collect`` but not needed for training).
+:func:`maeselect.data.reader.scan_episodes` checks every file of a directory before training starts
+through :func:`read_episode`, so a bad file is reported by name instead of surfacing as a wrongly
+shaped batch or a crash inside a DataLoader worker.
 
 The low-dimensional arrays (qpos, action) are read into memory while validating (they are small and
 their finiteness has to be checked anyway); images stay on disk until the dataset reads them, through
@@ -16,13 +17,15 @@ from __future__ import annotations
 
 import json
 import os
-import warnings
-from collections import Counter
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import h5py
 import numpy as np
+
+from maeselect.data.reader import DatasetError, EpisodeError, EpisodeInfo, EpisodeReader
+
+__all__ = ["ACTHDF5Reader", "DatasetError", "EpisodeError", "EpisodeInfo", "H5Pool", "list_episodes",
+           "read_episode", "read_meta"]
 
 QPOS = "observations/qpos"
 ACTION = "action"
@@ -33,47 +36,6 @@ LAYOUT = (
 )
 CHUNK_CACHE_BYTES = 4 * 2**20
 """HDF5 chunk cache per dataset: holds one 480x640 frame chunk (0.9 MB) with room to spare."""
-
-
-class EpisodeError(ValueError):
-    """One episode file is unusable. ``path`` names the file, ``problem`` says what is wrong."""
-
-    def __init__(self, path: str | Path, problem: str):
-        self.path = Path(path)
-        self.problem = problem
-        super().__init__(f"{self.path}: {problem}")
-
-
-class DatasetError(ValueError):
-    """The data directory as a whole is unusable (missing, empty, or holding bad episodes)."""
-
-
-@dataclass
-class EpisodeInfo:
-    """What validation learned about one episode.
-
-    - ``qpos``: (L, S) float32 and ``action``: (L, A) float32, held in memory.
-    - ``image_shapes``: camera -> (H, W) of the stored frames (may differ from the configured size).
-    - ``attrs``: the file's root attributes (``task``, ``seed``, ``success``, ``sim`` when present).
-    """
-
-    path: Path
-    qpos: np.ndarray
-    action: np.ndarray
-    image_shapes: dict[str, tuple[int, int]]
-    attrs: dict = field(default_factory=dict)
-
-    @property
-    def length(self) -> int:
-        return int(self.qpos.shape[0])
-
-    @property
-    def state_dim(self) -> int:
-        return int(self.qpos.shape[1])
-
-    @property
-    def action_dim(self) -> int:
-        return int(self.action.shape[1])
 
 
 def list_episodes(data_dir: str | Path) -> list[Path]:
@@ -201,66 +163,6 @@ def _plain(value):
     return value
 
 
-def scan_episodes(
-    data_dir: str | Path, cameras: list[str], min_length: int, skip_bad: bool = False, progress: bool = False
-) -> list[EpisodeInfo]:
-    """Validate every ``*.hdf5`` of ``data_dir`` (sorted) and return the usable episodes.
-
-    Episodes must also agree on state and action dimensions (a batch cannot mix them): those that
-    differ from the most common pair are bad. With ``skip_bad`` bad episodes are dropped with a
-    warning naming each; otherwise all problems are collected and raised together.
-
-    Raises:
-        DatasetError: the directory is missing or holds no episodes, some episodes are bad (and
-            ``skip_bad`` is off), or no usable episode is left.
-    """
-    data_dir = Path(data_dir)
-    if not data_dir.is_dir():
-        raise DatasetError(f"data_dir {data_dir} does not exist (or is not a directory)")
-    paths = list_episodes(data_dir)
-    if not paths:
-        found = sorted(p.name for p in data_dir.iterdir())[:10]
-        raise DatasetError(
-            f"data_dir {data_dir} contains no *.hdf5 episode files (found {found}); expected {LAYOUT}"
-        )
-    infos: list[EpisodeInfo] = []
-    errors: list[EpisodeError] = []
-    iterator = paths
-    if progress:
-        from tqdm import tqdm
-
-        iterator = tqdm(paths, desc=f"validating {data_dir.name}", unit="episode", leave=False)
-    for path in iterator:
-        try:
-            infos.append(read_episode(path, cameras, min_length))
-        except EpisodeError as e:
-            errors.append(e)
-    if infos:
-        dims = Counter((e.state_dim, e.action_dim) for e in infos)
-        (state_dim, action_dim), count = dims.most_common(1)[0]
-        example = next(e.path.name for e in infos if (e.state_dim, e.action_dim) == (state_dim, action_dim))
-        for info in [e for e in infos if (e.state_dim, e.action_dim) != (state_dim, action_dim)]:
-            infos.remove(info)
-            errors.append(EpisodeError(
-                info.path,
-                f"has state_dim {info.state_dim} and action_dim {info.action_dim}; expected {state_dim} and "
-                f"{action_dim} like {count} other episode(s) (e.g. {example})",
-            ))
-        errors.sort(key=lambda e: e.path)
-    if errors and skip_bad:
-        for e in errors:
-            warnings.warn(f"skipping bad episode {e}", stacklevel=2)
-    elif errors:
-        listed = "\n".join(f"  - {e}" for e in errors)
-        raise DatasetError(
-            f"{len(errors)} of {len(paths)} episode(s) in {data_dir} are unusable:\n{listed}\n"
-            "Fix or remove them, or set skip_bad_episodes=True to train on the rest."
-        )
-    if not infos:
-        raise DatasetError(f"no usable episode left in {data_dir} after skipping {len(errors)} bad one(s)")
-    return infos
-
-
 class H5Pool:
     """Read-only h5py handles, one per file, opened lazily by the process that reads.
 
@@ -313,3 +215,40 @@ class H5Pool:
 
     def __setstate__(self, state: dict) -> None:
         self.__init__()
+
+
+class ACTHDF5Reader(EpisodeReader):
+    """The ``act_hdf5`` format: a folder of ``*.hdf5`` episodes (sorted by name) and ``meta.json``."""
+
+    format = "act_hdf5"
+    layout = LAYOUT
+
+    def __init__(self, data_dir: str | Path):
+        super().__init__(data_dir)
+        self.pool = H5Pool()
+
+    def list_episodes(self) -> list[str]:
+        return [p.name for p in list_episodes(self.data_dir)]
+
+    def cameras(self) -> list[str]:
+        paths = list_episodes(self.data_dir)
+        if not paths:
+            return []
+        try:
+            with h5py.File(paths[0], "r") as f:
+                group = f.get(IMAGES)
+                return sorted(group.keys()) if isinstance(group, h5py.Group) else []
+        except Exception as e:
+            raise EpisodeError(paths[0], f"cannot be opened as HDF5 to list its cameras: {e}") from e
+
+    def read_episode(self, name: str, cameras: list[str], min_length: int) -> EpisodeInfo:
+        return read_episode(self.data_dir / name, cameras, min_length)
+
+    def frames(self, info: EpisodeInfo, camera: str, start: int, stop: int) -> np.ndarray:
+        return self.pool.frames(info.path, camera, start, stop)
+
+    def meta(self) -> dict:
+        return read_meta(self.data_dir)
+
+    def close(self) -> None:
+        self.pool.close()

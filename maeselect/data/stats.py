@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from maeselect.data.episodes import EpisodeInfo
+from maeselect.data.reader import EpisodeInfo
 
 STATS_FILE = "stats.json"
 VERSION = 1
@@ -43,11 +43,12 @@ def compute_stats(qpos: list[np.ndarray], action: list[np.ndarray]) -> dict:
 
 
 def stats_key(episodes: list[EpisodeInfo], cameras: list[str]) -> dict:
-    """What a set of statistics depends on: the training files (name, size, mtime) and the cameras."""
+    """What a set of statistics depends on: the training episodes (name, and size and mtime of the file
+    holding each) and the cameras."""
     files = []
     for info in episodes:
         st = info.path.stat()
-        files.append([info.path.name, st.st_size, st.st_mtime_ns])
+        files.append([info.name, st.st_size, st.st_mtime_ns])
     return {"version": VERSION, "train_episodes": files, "cameras": list(cameras)}
 
 
