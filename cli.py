@@ -4,6 +4,7 @@
     python cli.py collect --task box_in_bin --episodes 50 --out data/box_in_bin
     python cli.py eval --ckpt_path runs/.../last.ckpt --episodes 50 --out eval/box_in_bin
     python cli.py table eval/*
+    python cli.py export --format lerobot --data data/box_in_bin --out exports/box_in_bin
 
 Each subcommand lives in its own module; this file only dispatches, importing lazily so that
 ``collect`` does not pay for importing torch and Lightning.
@@ -20,6 +21,7 @@ COMMANDS = {
     "collect": "maeselect.sim.collect:main",
     "eval": "maeselect.eval.cli:main",
     "table": "maeselect.eval.table:main",
+    "export": "maeselect.data.lerobot_export:main",
     # fit / validate / test / predict go to the Lightning CLI.
     "fit": "maeselect.train:main",
     "validate": "maeselect.train:main",

@@ -149,11 +149,13 @@ class ChunkDataModule(pl.LightningDataModule):
         super().__init__()
         if isinstance(cameras, str):
             cameras = [c for c in cameras.split(",") if c]
-        cameras = list(cameras)
-        if not cameras or not all(isinstance(c, str) and c for c in cameras):
-            raise ValueError(f"cameras must be a non-empty list of camera names; got {cameras!r}")
-        if len(set(cameras)) != len(cameras):
-            raise ValueError(f"cameras {cameras} name a camera twice")
+        if cameras is not None:
+            cameras = list(cameras)
+            if not cameras or not all(isinstance(c, str) and c for c in cameras):
+                raise ValueError(f"cameras must be a non-empty list of camera names or null (all the data's "
+                                 f"cameras); got {cameras!r}")
+            if len(set(cameras)) != len(cameras):
+                raise ValueError(f"cameras {cameras} name a camera twice")
         for name, value, low in (("chunk_size", chunk_size, 1), ("image_size", image_size, 1),
                                  ("batch_size", batch_size, 1), ("num_workers", num_workers, 0),
                                  ("episodes", episodes, 1), ("collect_workers", collect_workers, 1)):
@@ -171,8 +173,6 @@ class ChunkDataModule(pl.LightningDataModule):
             raise ValueError(f"cache {cache!r} is not one of {CACHE_MODES}")
         if format not in FORMAT_CHOICES:
             raise ValueError(f"data.format {format!r} is not one of {list(FORMAT_CHOICES)}")
-        if cameras is not None and not cameras:
-            raise ValueError("data.cameras is empty: name the cameras, or leave it null to use all of them")
         if ram_budget_gb < 0:
             raise ValueError(f"ram_budget_gb must be >= 0; got {ram_budget_gb!r}")
         self.save_hyperparameters(logger=False)

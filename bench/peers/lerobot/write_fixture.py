@@ -47,13 +47,19 @@ def main(argv: list[str] | None = None) -> int:
         h, w = f[f"observations/images/{cameras[0]}"].shape[1:3]
         task = str(f.attrs.get("task", "demo"))
     features = {
-        "observation.state": {"dtype": "float32", "shape": (state_dim,),
-                              "names": [f"q{i}" for i in range(state_dim)]},
+        "observation.state": {
+            "dtype": "float32",
+            "shape": (state_dim,),
+            "names": [f"q{i}" for i in range(state_dim)],
+        },
         "action": {"dtype": "float32", "shape": (action_dim,), "names": [f"a{i}" for i in range(action_dim)]},
     }
     for cam in cameras:
-        features[f"observation.images.{cam}"] = {"dtype": "video", "shape": (h, w, 3),
-                                                 "names": ["height", "width", "channels"]}
+        features[f"observation.images.{cam}"] = {
+            "dtype": "video",
+            "shape": (h, w, 3),
+            "names": ["height", "width", "channels"],
+        }
     out = Path(args.out)
     if out.exists():
         print(f"{out} exists; remove it first", file=sys.stderr)
@@ -61,8 +67,15 @@ def main(argv: list[str] | None = None) -> int:
     # LeRobot refuses an existing root; write next to the target and rename when finalized.
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent if out.parent.exists() else None))
     root = tmp / "dataset"
-    ds = LeRobotDataset.create(repo_id=f"maeselect/{out.name}", fps=args.fps, features=features, root=root,
-                               robot_type="maeselect_sim", use_videos=True, vcodec=args.vcodec)
+    ds = LeRobotDataset.create(
+        repo_id=f"maeselect/{out.name}",
+        fps=args.fps,
+        features=features,
+        root=root,
+        robot_type="maeselect_sim",
+        use_videos=True,
+        vcodec=args.vcodec,
+    )
     for path in files:
         with h5py.File(path, "r") as f:
             qpos = f["observations/qpos"][()].astype(np.float32)
