@@ -12,7 +12,9 @@ Defaults every run gets unless its config says otherwise:
   never trip over an existing ``config.yaml``.
 
 The data module's camera set, chunk size, image sizes and task are linked into the model's
-arguments, so a config names them once (under ``data``).
+arguments, so a config names them once (under ``data``). What a config leaves unset is read from
+the data before the classes are built (:func:`infer_from_data`): the cameras (``data.cameras:
+null``) and the model's ``state_dim`` and ``action_dim`` (when no config or flag names them).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import maeselect  # noqa: F401  (MUJOCO_GL before mujoco)
 os.environ.setdefault("WANDB_MODE", "offline")
 
 import lightning as L  # noqa: E402
+from jsonargparse import Namespace  # noqa: E402
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI  # noqa: E402
 
 
@@ -46,8 +49,77 @@ class MAESelectCLI(LightningCLI):
         )
         parser.link_arguments("data.init_args.task", "model.init_args.task")
 
+    def parse_arguments(self, parser: LightningArgumentParser, args) -> None:
+        super().parse_arguments(parser, args)
+        self._explicit = explicit_options(parser, args)
+
+    def before_instantiate_classes(self) -> None:
+        infer_from_data(self.config[self.subcommand] if self.subcommand else self.config, self._explicit)
+
     def before_fit(self) -> None:
         check_output_dirs(self.trainer)
+
+
+def explicit_options(parser: LightningArgumentParser, args) -> set[str] | None:
+    """The dotted keys the configs and the command line set (defaults left out), or None if unknown."""
+    if isinstance(args, dict | Namespace):
+        return None
+    try:
+        ns = parser.parse_args(args, defaults=False)
+    except BaseException:  # jsonargparse exits on what it cannot parse without defaults: infer nothing
+        return None
+    sub = ns.get("subcommand")
+    ns = ns.get(sub) if sub else ns
+    return set(ns.as_flat().__dict__) if ns is not None else None
+
+
+def infer_from_data(config: Namespace, explicit: set[str] | None) -> None:
+    """Fill what the config leaves unset from the data: ``data.cameras`` (null: every camera of the data)
+    and the model's ``state_dim`` / ``action_dim`` (not named by any config or flag), with one log line.
+
+    A value the config does set is kept: the model then refuses data that disagrees (with a clear
+    error in its ``setup``), as it refuses an MV-MAE checkpoint of other cameras.
+    """
+    import inspect
+    import logging
+
+    from maeselect.data.datamodule import ChunkDataModule
+    from maeselect.data.reader import detect_format
+
+    data, model = config.get("data"), config.get("model")
+    if data is None or model is None or not data.get("class_path") or not model.get("class_path"):
+        return
+    try:
+        if not issubclass(_import(data.class_path), ChunkDataModule):
+            return
+        params = inspect.signature(_import(model.class_path)).parameters
+    except (ImportError, AttributeError, TypeError, ValueError):
+        return
+    init = data.init_args
+    dims = [k for k in ("state_dim", "action_dim")
+            if k in params and explicit is not None and f"model.init_args.{k}" not in explicit]
+    if (init.get("cameras") is not None and not dims) or detect_format(init.data_dir) is None:
+        return  # nothing to infer, or no data yet (prepare_data generates it from the task)
+    found = ChunkDataModule(**init.as_dict()).inferred()
+    said = [f"format {found['format']}"]
+    if init.get("cameras") is None:
+        init.cameras = found["cameras"]
+        said.append(f"cameras {found['cameras']}")
+        if "cameras" in params:
+            model.init_args.cameras = found["cameras"]
+    for key in dims:
+        model.init_args[key] = found[key]
+        said.append(f"{key} {found[key]}")
+    if init.get("episodes") is None:
+        said.append(f"episodes {found['episodes']}")
+    logging.getLogger(__name__).info("inferred from %s: %s", init.data_dir, ", ".join(said))
+
+
+def _import(class_path: str):
+    import importlib
+
+    module, _, name = class_path.rpartition(".")
+    return getattr(importlib.import_module(module), name)
 
 
 class OutputDirError(OSError):

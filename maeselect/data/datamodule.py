@@ -394,12 +394,10 @@ class ChunkDataModule(pl.LightningDataModule):
         return cameras
 
     def _log_inferred(self, infos: list[EpisodeInfo]) -> None:
-        if self._inferred_logged:
-            return
+        if self._inferred_logged or self.hparams.get("cameras") is not None:
+            return  # nothing the data module inferred itself (the CLI logs what it inferred for the model)
         self._inferred_logged = True
-        said = [f"format {self._reader().format}"]
-        if self.hparams.get("cameras") is None:
-            said.append(f"cameras {self.cameras}")
+        said = [f"format {self._reader().format}", f"cameras {self.cameras}"]
         said += [f"state_dim {infos[0].state_dim}", f"action_dim {infos[0].action_dim}"]
         if self.episodes is None:
             said.append(f"episodes {len(infos)}")
