@@ -53,7 +53,9 @@ def test_fixture_written_by_lerobot_reads_as_lerobot_computed_it(fixture_copy):
         frames = np.concatenate([reader.frames(i, cam, 0, i.length) for i in infos]).astype(np.float64) / 255
         # LeRobot's image statistics come from the frames before encoding: AV1 shifts means by < 0.01.
         np.testing.assert_allclose(
-            frames.reshape(-1, 3).mean(axis=0), np.ravel(stats[f"observation.images.{cam}"]["mean"]), atol=0.01
+            frames.reshape(-1, 3).mean(axis=0),
+            np.ravel(stats[f"observation.images.{cam}"]["mean"]),
+            atol=0.01,
         )
     # Random access (cache: none) returns the same frames as decoding the whole episode.
     whole = reader.frames(infos[1], "top", 0, infos[1].length)
@@ -166,9 +168,11 @@ def test_damaged_lerobot_datasets_fail_naming_the_file(fixture_copy):
     def scan(cameras=("left", "top")):
         return scan_episodes(open_reader(fixture_copy), list(cameras), 2)
 
-    with pytest.raises(EpisodeError, match=r"info.json: has no camera\(s\) \['wrist'\].*cameras are \['left', "):
+    no_camera = r"info.json: has no camera\(s\) \['wrist'\].*cameras are \['left', "
+    with pytest.raises(EpisodeError, match=no_camera):
         open_reader(fixture_copy).read_episode("episode_000000", ["wrist"], 2)
-    with pytest.raises(DatasetError, match=r"(?s)1 of 3 episode.*episode_000001 has 300 rows but .*length 299"):
+    disagree = r"(?s)1 of 3 episode.*episode_000001 has 300 rows but .*length 299"
+    with pytest.raises(DatasetError, match=disagree):
         table = pq.read_table(fixture_copy / EPISODES_PARQUET)
         lengths = table.column("length").to_pylist()
         lengths[1] = 299
@@ -194,5 +198,5 @@ def test_damaged_lerobot_datasets_fail_naming_the_file(fixture_copy):
     (fixture_copy / "meta" / "info.json").write_text(json.dumps(info))
     with pytest.raises(DatasetError, match=r"(?s)info.json: codebase_version 'v2.1'.*'v3.0' only.*convert"):
         scan()
-    with pytest.raises(ValueError, match=r"data.format 'zarr' is not one of \['auto', 'act_hdf5', 'lerobot'\]"):
+    with pytest.raises(ValueError, match=r"data.format 'zarr' is not one of \['auto', 'act_hdf5', 'lero"):
         ChunkDataModule(str(fixture_copy), format="zarr")
