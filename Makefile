@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export WANDB_MODE ?= offline
 
-.PHONY: setup test test-all demo lint bench clean
+.PHONY: setup test test-all demo lint bench clean peers
 
 # (Re)create the virtualenv when it is missing or pyproject.toml changed. One pip command resolves
 # everything (gym-aloha caps mujoco and dm-control; torch/torchvision are pinned in pyproject.toml).
@@ -27,6 +27,11 @@ test-all: $(STAMP)
 
 demo: $(STAMP)
 	$(BIN)/python scripts/demo.py
+
+# The LeRobot peer venv (lerobot 0.4.4 with its own torch 2.10.0; about 6 GB), used by the slow test
+# tests/bench/test_lerobot_peer.py and the scripts in bench/peers/lerobot/. Not part of `make test`.
+peers:
+	bash bench/peers/lerobot/build.sh
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
