@@ -3,9 +3,8 @@
 #
 # lerobot 0.4.4 is the newest release that runs on Python 3.11; it pins torch < 2.11 and
 # torchvision < 0.26, so this venv gets its own torch (2.10.0 / 0.25.0), resolved together with
-# lerobot in ONE pip command so that pip never picks a torch of its own. The pip constraint file of
-# this machine caps torch for the main venv; it is bypassed here (PIP_CONSTRAINT=) because these
-# pins are below the cap anyway and the cap must not steer this resolution.
+# lerobot in ONE pip command so that pip never picks a torch of its own. Plain PyPI torch 2.10.0 is
+# the CUDA build (with its nvidia-* wheels): large, but it runs on the CPU too.
 # Usage: bash bench/peers/lerobot/build.sh   (or `make peers`)
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
