@@ -64,8 +64,13 @@ ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "bench" / "results"
 SIZE_FILE = ROOT / "bench" / "repro_cpu.yaml"
 TABLES = ("table1", "table2", "table3", "anticollapse", "anticollapse_act", "selection", "fast")
-FAST = ("--model.init_args.freeze_mae=true", "--model.init_args.context_cache=true")
-"""The frozen-MV-MAE fast path (issue 19): contexts under no_grad, no L_MAE, each frame's context once."""
+FAST = (
+    "--model.init_args.freeze_mae=true",
+    "--model.init_args.context_cache=true",
+    "--data.init_args.random_crop=false",
+)
+"""The frozen-MV-MAE fast path (issue 19): contexts under no_grad, no L_MAE, each frame's context
+computed once (so one fixed crop per frame)."""
 
 
 @dataclass(frozen=True)
@@ -160,8 +165,11 @@ def plan(task: str, tables: list[str]) -> Plan:
                 for c in cams:
                     p.rows.append(Row(f"f_mae_diffusion_{c}", table, "mae_diffusion", f"MAE-Diffusion{tag}",
                                       (c,), fast, c))
+            # The selector never trains here; on the frozen path its (unused) estimator must still be one
+            # that needs no backward through the MV-MAE.
+            unused = (f"{m}objective_args={{space: context}}",) if fast else ()
             p.rows.append(Row(f"{pre}mae_agnostic", table, "mae_select", f"One policy for every view{tag}",
-                              None, (*fast, f"{m}stage_two_at=1.0"), "select", tuple(cams)))
+                              None, (*fast, *unused, f"{m}stage_two_at=1.0"), "select", tuple(cams)))
             for key, label, opt in (
                 ("cf", "counterfactual, theta on the chosen view", (f"{m}objective=counterfactual",)),
                 ("cf_all", "counterfactual, theta on every view",

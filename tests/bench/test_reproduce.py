@@ -213,3 +213,39 @@ def test_a_per_task_setting_touches_only_that_tasks_rows(toy):
     work.mkdir(parents=True)
     overlay = reproduce.overlay_file(work, "policy_size", cabinet["policy"])
     assert yaml.safe_load(overlay.read_text())["model"]["init_args"]["state_dropout"] == 0.5
+
+
+def test_plan_of_the_selection_and_fast_tables():
+    keys = [r.key for r in reproduce.plan("box_in_bin", ["selection", "fast"]).rows]
+    assert keys == [
+        "mae_agnostic",
+        "mae_select_cf",
+        "mae_select_cf_all",
+        "mae_select_ctx",
+        "f_mae_diffusion_top",
+        "f_mae_diffusion_left",
+        "f_mae_agnostic",
+        "f_mae_select_cf",
+        "f_mae_select_cf_all",
+        "f_mae_select_ctx",
+    ]
+    rows = {r.key: r for r in reproduce.plan("box_in_bin", ["selection", "fast"]).rows}
+    assert rows["mae_agnostic"].evals == ("top", "left")  # a view-agnostic policy is judged per camera
+    assert "--model.init_args.stage_two_at=1.0" in rows["mae_agnostic"].args
+    assert set(reproduce.FAST) <= set(rows["f_mae_select_ctx"].args)
+    assert not set(reproduce.FAST) & set(rows["mae_select_cf"].args)
+
+
+def test_fast_view_agnostic_row_is_evaluated_on_each_camera(toy):
+    res = run(toy, "--task", "pick_up_cup", "--tables", "fast", "--rows", "f_mae_agnostic")
+    r = res["rows"]["f_mae_agnostic"]
+    assert "freeze_mae=true" in r["command"] and "context_cache=true" in r["command"]
+    assert set(r["view_evals"]) == {"front", "wrist"}
+    for cam, ev in r["view_evals"].items():
+        assert ev["n_episodes"] == 2 and ev["stage_fractions"]
+        report = json.loads(
+            (toy / "work" / "pick_up_cup" / "eval" / f"f_mae_agnostic@{cam}" / "eval.json").read_text()
+        )
+        assert report["views"] == [cam] and report["successes"] == ev["successes"]
+    md = (toy / "B.md").read_text()
+    assert "## The frozen-MV-MAE fast path" in md and "| One policy for every view [frozen MV-MAE] |" in md
