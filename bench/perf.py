@@ -1,17 +1,25 @@
-"""Where the time goes: the performance table of issue 7, written to bench/results/perf.json.
+"""Where the time goes: the performance table, written to bench/results/perf.json.
 
 Measured in one run, side by side, on this machine:
 
-1. training samples/s of each method at the CPU size (``--paper`` adds the paper size), and
-   inference latency per chunk (median, p95) — via ``bench/policy_speed.measure``;
-2. loader throughput divided by what MAE-Select consumes in training (target >= 4): the real
+1. training samples/s of each entry of ``ENTRIES`` at the CPU size (``--paper`` adds the paper size),
+   and inference latency per chunk (median, p95) against the chunk's duration (T / 50 Hz: the time
+   the robot takes to execute it), via ``bench/policy_speed.measure``;
+2. the targets of ``TARGETS``, each a ratio of two entries of the same run (MAE-Select's cost per
+   sample over MAE-Diffusion's, with the paper's gradients: at most 2.2);
+3. loader throughput divided by what MAE-Select consumes in training (target >= 4): the real
    ``ChunkDataModule`` (RAM cache, 0 workers, batch 32, chunk pairs) over freshly collected 72 px
    ``box_in_bin`` episodes, against MAE-Select's CPU-size training samples/s;
-3. evaluation wall time per episode split into physics, rendering and policy, for a CPU-size
-   MAE-Select checkpoint at chunk 20 (target: policy <= 25% of an episode), from ``eval.json``;
-4. the saving from rendering only the selected camera instead of all candidate cameras;
-5. collection episodes/min against the raw physics-and-render rate (from
+4. for a CPU-size MAE-Select checkpoint at chunk 20: evaluation wall time per episode (physics,
+   rendering, policy) and the policy's latency per chunk split into its fixed part and its DDIM steps,
+   against the chunk's duration;
+5. the saving from rendering only the selected camera instead of all candidate cameras;
+6. collection episodes/min against the raw physics-and-render rate (from
    ``bench/results/sim_speed.json``, written by ``bench/sim_speed.py``).
+
+An entry is a config and CLI overrides: a fast path is measured by adding, e.g.,
+``Entry("mae_select_frozen", "mae_select", ("--model.init_args.freeze_mae=true",))`` to ``ENTRIES``
+and a ``Target`` that divides two entries.
 
     .venv/bin/python bench/perf.py            # about 3 minutes on 2 cores
 """
@@ -25,6 +33,7 @@ import sys
 import tempfile
 import time
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -37,6 +46,77 @@ from policy_speed import measure  # noqa: E402
 
 TASK = "box_in_bin"
 CHUNK = 20
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One measured row: ``configs/box_in_bin_<config>.yaml`` (+ ``configs/cpu.yaml`` at the CPU size)
+    with ``args``, CLI overrides applied last."""
+
+    key: str
+    config: str
+    args: tuple[str, ...] = ()
+
+
+ENTRIES = (
+    Entry("dp", "dp"),
+    Entry("mae_diffusion", "mae_diffusion"),
+    Entry("mae_select", "mae_select"),
+)
+
+
+@dataclass(frozen=True)
+class Target:
+    """``numerator``'s cost per sample over ``denominator``'s (both CPU-size entries): at most ``bound``."""
+
+    name: str
+    numerator: str
+    denominator: str
+    bound: float
+    what: str
+
+
+TARGETS = (
+    Target(
+        "mae_select_cost_over_mae_diffusion",
+        "mae_select",
+        "mae_diffusion",
+        2.2,
+        "MAE-Select's training cost per sample over MAE-Diffusion's, the paper's gradients (two chunks)",
+    ),
+)
+
+
+def chunk_seconds(chunk_size: int) -> float:
+    """The time the robot takes to execute one chunk: T / the task's control rate (50 Hz)."""
+    from maeselect.sim.registry import make
+
+    return chunk_size / make(TASK).fps
+
+
+def with_chunk_budget(row: dict) -> dict:
+    """``row`` plus its chunk's duration and its median latency per chunk as a share of it."""
+    duration_ms = 1000 * chunk_seconds(row["chunk_size"])
+    return {
+        **row,
+        "chunk_duration_ms": round(duration_ms, 1),
+        "latency_over_chunk_duration": round(row["latency_ms_median"] / duration_ms, 4),
+    }
+
+
+def targets(rows: list[dict]) -> dict:
+    sps = {r["method"]: r["train_samples_per_s"] for r in rows if r["size"] == "cpu"}
+    out = {}
+    for t in TARGETS:
+        if t.numerator in sps and t.denominator in sps:
+            ratio = sps[t.denominator] / sps[t.numerator]  # cost per sample = 1 / samples per s
+            out[t.name] = {
+                "what": t.what,
+                "ratio": round(ratio, 2),
+                "bound": t.bound,
+                "met": ratio <= t.bound,
+            }
+    return out
 
 
 def loader_rate(data_dir: Path, batches: int = 30) -> float:
@@ -106,20 +186,21 @@ def eval_split(ckpt: Path, out: Path, episodes: int, device: str = "cpu") -> dic
     t = report["timing"]
     total = sum(t.get(k, 0.0) for k in ("physics_s", "rendering_s", "policy_s"))
     per = {k: round(t.get(k, 0.0) / episodes, 3) for k in ("physics_s", "rendering_s", "policy_s")}
+    per["total_s"] = round(total / episodes, 3)
     return {
         "episodes": episodes,
         "per_episode_s": per,
-        "policy_fraction": round(t.get("policy_s", 0.0) / total, 3) if total else None,
         "renders_per_step": report.get("renders_per_step"),
         "chunks_per_episode": report["episode_len"] / CHUNK,
     }
 
 
 def latency_split(ckpt: Path, device: str = "cpu", reps: int = 30) -> dict:
-    """Per-chunk policy latency split into its fixed part (context, selector) and per DDIM step.
+    """Per-chunk policy latency split into its fixed part (context, selector) and per DDIM step, and
+    against the chunk's duration (below 1: the next chunk is ready before the robot finishes this one).
 
     ``act`` is timed with the configured DDIM steps and with one; the difference over the step
-    difference is the cost of one denoiser pass. It says how many steps would fit a given share.
+    difference is the cost of one denoiser pass.
     """
     import numpy as np
 
@@ -151,8 +232,11 @@ def latency_split(ckpt: Path, device: str = "cpu", reps: int = 30) -> dict:
     full, one = median_ms(configured), median_ms(1)
     decoder.num_inference_steps = configured
     per_step = (full - one) / (configured - 1) if configured > 1 else 0.0
+    duration_ms = 1000 * chunk_seconds(policy.module.hparams.chunk_size)
     return {
         "ddim_steps": configured,
+        "chunk_duration_ms": round(duration_ms, 1),
+        "latency_over_chunk_duration": round(full / duration_ms, 4),
         "ms_per_chunk": round(full, 2),
         "ms_per_chunk_1_step": round(one, 2),
         "ms_per_ddim_step": round(per_step, 2),
@@ -202,14 +286,17 @@ def main(argv: list[str] | None = None) -> int:
         tmp = Path(tmp)
         data = tmp / "data"
         collect(TASK, data, episodes=4, image_size=72, seed=0, workers=1, progress=False)
-        rows = [measure(m, True, 32, 5, 20, device) for m in ("dp", "mae_diffusion", "mae_select")]
+        rows = [measure(e.config, True, 32, 5, 20, device, e.args, e.key) for e in ENTRIES]
         if args.paper:
             reps = 20 if device.type == "cuda" else 3
             rows += [
-                measure(m, False, args.batch_paper, 2 if reps == 3 else 10, reps, device)
-                for m in ("dp", "mae_diffusion", "mae_select")
+                measure(
+                    e.config, False, args.batch_paper, 2 if reps == 3 else 10, reps, device, e.args, e.key
+                )
+                for e in ENTRIES
             ]
-        result["training_and_latency"] = rows
+        result["training_and_latency"] = [with_chunk_budget(r) for r in rows]
+        result["targets"] = targets(rows)
         consume = next(
             r["train_samples_per_s"] for r in rows if r["method"] == "mae_select" and r["size"] == "cpu"
         )
@@ -222,14 +309,7 @@ def main(argv: list[str] | None = None) -> int:
         }
         ckpt = train_checkpoint(data, tmp)
         result["evaluation"] = eval_split(ckpt, tmp / "eval", args.episodes, args.device)
-        result["evaluation"]["target_policy_fraction"] = 0.25
-        split = latency_split(ckpt, args.device)
-        ev = result["evaluation"]
-        rest = ev["per_episode_s"]["physics_s"] + ev["per_episode_s"]["rendering_s"]
-        # policy share p = n c / (n c + rest) <= 0.25  <=>  c <= rest / (3 n), c = fixed + k * per_step
-        budget_ms = 1000 * rest / (3 * ev["chunks_per_episode"])
-        split["ms_per_chunk_for_25_percent"] = round(budget_ms, 2)
-        result["latency_split"] = split
+        result["latency_split"] = latency_split(ckpt, args.device)
         result["rendering"] = render_saving(int(result["evaluation"]["chunks_per_episode"] * CHUNK))
     sim = ROOT / "bench" / "results" / "sim_speed.json"
     if sim.exists():

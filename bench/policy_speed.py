@@ -25,6 +25,7 @@ import statistics
 import sys
 import time
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 
 import torch
@@ -35,7 +36,9 @@ sys.path.insert(0, str(ROOT))
 METHODS = ["dp", "mae_diffusion", "mae_select"]
 
 
-def build(method: str, cpu: bool):
+def build(method: str, cpu: bool, extra: Sequence[str] = ()):
+    """The model and data hparams of ``configs/box_in_bin_<method>.yaml`` at the CPU (``cpu``) or paper
+    size; ``extra``: further CLI overrides (``--model.init_args.freeze_mae=true``), applied last."""
     from maeselect.train import build_cli
 
     args = [
@@ -52,6 +55,7 @@ def build(method: str, cpu: bool):
             "--model.init_args.mvmae={patch_size: 16, embed_dim: 512, depth: 12, num_heads: 8, "
             "decoder_embed_dim: 512, decoder_depth: 8, decoder_num_heads: 8}"
         ]
+    args += list(extra)
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore")
         c = build_cli(args, run=False)
@@ -84,8 +88,19 @@ def sync(device) -> None:
         torch.cuda.synchronize()
 
 
-def measure(method: str, cpu: bool, batch: int, steps: int, latency_reps: int, device) -> dict:
-    model, data = build(method, cpu)
+def measure(
+    method: str,
+    cpu: bool,
+    batch: int,
+    steps: int,
+    latency_reps: int,
+    device,
+    extra: Sequence[str] = (),
+    label: str | None = None,
+) -> dict:
+    """Training samples/s and per-chunk latency of ``method`` (``extra``: CLI overrides; ``label``: the
+    row's name, default ``method``)."""
+    model, data = build(method, cpu, extra)
     model.normalizer.load_stats(stats_for(model))
     model.to(device)
     if model.selecting:
@@ -123,7 +138,9 @@ def measure(method: str, cpu: bool, batch: int, steps: int, latency_reps: int, d
             lat.append(time.perf_counter() - t0)
     lat.sort()
     return {
-        "method": method,
+        "method": label or method,
+        "config": method,
+        "overrides": list(extra),
         "size": "cpu" if cpu else "paper",
         "image_size": int(model.hparams.image_size),
         "chunk_size": int(model.hparams.chunk_size),

@@ -130,8 +130,6 @@ def perf(d: dict) -> list[str]:
         f"{ld['mae_select_train_samples_per_s']} = {ld['ratio']} | >= {ld['target']} |",
         f"| evaluation s per episode: physics / rendering / policy | {per['physics_s']} / "
         f"{per['rendering_s']} / {per['policy_s']} | |",
-        f"| policy share of an episode | {ev['policy_fraction']:.0%} | "
-        f"<= {ev['target_policy_fraction']:.0%} |",
         f"| rendering only the selected camera instead of both: saving | {rd['saving_fraction']:.0%} "
         f"({rd['selected_only_s_per_episode']} vs {rd['all_candidates_s_per_episode']} s per episode) | |",
     ]
@@ -140,9 +138,22 @@ def perf(d: dict) -> list[str]:
         lines.append(
             f"| policy ms per chunk: {ls['ddim_steps']} DDIM steps / 1 step; fixed part; per DDIM step "
             f"| {ls['ms_per_chunk']} / {ls['ms_per_chunk_1_step']}; {ls['ms_fixed']}; "
-            f"{ls['ms_per_ddim_step']} "
-            f"| <= {ls['ms_per_chunk_for_25_percent']} for 25% |"
+            f"{ls['ms_per_ddim_step']} | |"
         )
+        if "chunk_duration_ms" in ls:
+            lines.append(
+                f"| policy latency per chunk / the chunk's duration (T / 50 Hz) | {ls['ms_per_chunk']} / "
+                f"{ls['chunk_duration_ms']:.0f} ms = {ls['latency_over_chunk_duration']:.2f} | < 1 |"
+            )
+    for r in d.get("training_and_latency", []):
+        if "latency_over_chunk_duration" in r:
+            lines.append(
+                f"| {r['method']} ({r['size']} size, T={r['chunk_size']}): latency per chunk / its duration "
+                f"| {r['latency_ms_median']} / {r['chunk_duration_ms']:.0f} ms = "
+                f"{r['latency_over_chunk_duration']:.2f} | < 1 |"
+            )
+    for t in d.get("targets", {}).values():
+        lines.append(f"| {t['what']} | {t['ratio']} | <= {t['bound']} |")
     for task, c in d.get("collection", {}).items():
         if task != "source":
             lines.append(
