@@ -135,6 +135,10 @@ def step_timer():
             self.ends: list[float] = []
 
         def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+            if pl_module.device.type == "cuda":
+                import torch
+
+                torch.cuda.synchronize(pl_module.device)  # the step's kernels, not only their launch
             self.ends.append(time.perf_counter())
 
         def samples_per_s(self, batch: int, warmup: int) -> float:

@@ -105,10 +105,10 @@ def cpu_flags() -> dict:
     }
 
 
-def fresh(method: cpu_rows.Method, data: Path, work: Path, steps: int) -> Setup:
-    cli = cpu_rows.build(cpu_rows.fit_args(method, data, work, steps))
+def fresh(method: cpu_rows.Method, data: Path, work: Path, stats: dict) -> Setup:
+    cli = cpu_rows.build(cpu_rows.fit_args(method, data, work, 1))
     model = cli.model
-    model.normalizer.load_stats(cli.datamodule.stats)
+    model.normalizer.load_stats(stats)
     if model.selecting:
         model.set_stage(2)
     hp = model.hparams
@@ -117,7 +117,8 @@ def fresh(method: cpu_rows.Method, data: Path, work: Path, steps: int) -> Setup:
     return Setup(model, adamw, contextlib.nullcontext)
 
 
-def batches_of(method: cpu_rows.Method, data: Path, work: Path, n: int) -> list[dict]:
+def batches_of(method: cpu_rows.Method, data: Path, work: Path, n: int) -> tuple[list[dict], dict]:
+    """``n`` training batches of ``method``'s row from the real data module, and its statistics."""
     cli = cpu_rows.build(cpu_rows.fit_args(method, data, work, n))
     dm = cli.datamodule
     dm.prepare_data()
@@ -128,7 +129,7 @@ def batches_of(method: cpu_rows.Method, data: Path, work: Path, n: int) -> list[
             out.append(b)
             if len(out) == n:
                 break
-    return out
+    return out, dm.stats
 
 
 class Trainer:
@@ -154,10 +155,12 @@ class Trainer:
         return time.perf_counter() - t0, float(loss.detach())
 
 
-def compare(method, variant: str, data: Path, work: Path, batches: list[dict], warmup: int) -> dict:
-    base = Trainer(fresh(method, data, work / "a", len(batches)))
+def compare(
+    method, variant: str, data: Path, work: Path, batches: list[dict], stats: dict, warmup: int
+) -> dict:
+    base = Trainer(fresh(method, data, work / "a", stats))
     t_build = time.perf_counter()
-    var = Trainer(VARIANTS[variant](fresh(method, data, work / "b", len(batches))))
+    var = Trainer(VARIANTS[variant](fresh(method, data, work / "b", stats)))
     build_s = time.perf_counter() - t_build
     ta, tb, la, lb = [], [], [], []
     for i, batch in enumerate(batches):
@@ -187,11 +190,11 @@ def compare(method, variant: str, data: Path, work: Path, batches: list[dict], w
     }
 
 
-def attention_kernels(method, data: Path, work: Path, batch: dict) -> dict:
+def attention_kernels(method, data: Path, work: Path, batch: dict, stats: dict) -> dict:
     """Attention kernel calls in one training step of ``method`` (profiled)."""
     from torch.profiler import ProfilerActivity, profile
 
-    t = Trainer(fresh(method, data, work / "sdpa", 1))
+    t = Trainer(fresh(method, data, work / "sdpa", stats))
     t.step(batch, 0)
     with profile(activities=[ProfilerActivity.CPU]) as prof:
         t.step(batch, 1)
@@ -202,18 +205,26 @@ def attention_kernels(method, data: Path, work: Path, batch: dict) -> dict:
     return names
 
 
-def sdpa_row(method, data: Path, work: Path, batch: dict) -> dict:
+def sdpa_row(method, data: Path, work: Path, batch: dict, stats: dict) -> dict:
     from timm.layers import use_fused_attn
 
-    names = attention_kernels(method, data, work, batch)
-    sdpa = sum(v for k, v in names.items() if k == "aten::scaled_dot_product_attention")
-    # A softmax outside SDPA is attention written out by hand (or the selector's / loss's own softmax).
+    names = attention_kernels(method, data, work, batch, stats)
+    calls = names.get("aten::scaled_dot_product_attention", 0)
+    math = names.get("aten::_scaled_dot_product_attention_math", 0)
+    if not calls:
+        status = "no scaled_dot_product_attention call found"
+    elif math:
+        # CPU SDPA takes its fused kernel only without dropout: attention dropout falls back to math.
+        status = (
+            f"every attention is scaled_dot_product_attention; {math} of {calls} calls a step fall back "
+            "to the unfused math kernel (attention dropout > 0 in training)"
+        )
+    else:
+        status = "every attention is scaled_dot_product_attention on the fused CPU kernel"
     return {
         "method": method.key,
         "variant": "sdpa",
-        "status": "already on: every attention is scaled_dot_product_attention"
-        if sdpa
-        else "no scaled_dot_product_attention call found",
+        "status": status,
         "timm_fused_attn": bool(use_fused_attn()),
         "kernels_per_step": names,
     }
@@ -223,6 +234,11 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--methods", default="dp,mae_select")
     p.add_argument("--variants", default=",".join(VARIANTS))
+    p.add_argument(
+        "--sdpa-methods",
+        default="act,mae_select",
+        help="methods whose attention kernels are counted (one profiled step each; profile.json has all)",
+    )
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--steps", type=int, default=8, help="steps per copy, warm-up included")
     p.add_argument("--warmup", type=int, default=2)
@@ -231,41 +247,49 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     methods = args.methods.split(",")
     variants = args.variants.split(",")
-    for given, valid, name in ((methods, cpu_rows.BY_KEY, "--methods"), (variants, VARIANTS, "--variants")):
+    sdpa_methods = [m for m in args.sdpa_methods.split(",") if m]
+    checks = ((methods, cpu_rows.BY_KEY, "--methods"), (sdpa_methods, cpu_rows.BY_KEY, "--sdpa-methods"))
+    for given, valid, name in (*checks, (variants, VARIANTS, "--variants")):
         bad = [x for x in given if x not in valid]
         if bad:
             p.error(f"{name} {bad}: choose from {', '.join(valid)}")
     cpu_rows.threads(args.threads)
     load_before = os.getloadavg()
-    rows = []
+    rows: list[dict] = []
     t0 = time.perf_counter()
-    with tempfile.TemporaryDirectory() as tmp:
-        data = Path(args.data) if args.data else cpu_rows.collect_demos(Path(tmp) / "data")
-        for key in methods:
-            method = cpu_rows.BY_KEY[key]
-            work = Path(tmp) / key
-            batches = batches_of(method, data, work / "data", args.steps)
-            rows.append(sdpa_row(method, data, work, batches[0]))
-            print(json.dumps(rows[-1]), flush=True)
-            for v in variants:
-                rows.append(compare(method, v, data, work, batches, args.warmup))
-                print(json.dumps(rows[-1]), flush=True)
-    out = {
-        "command": "python bench/fast_paths.py " + " ".join(sys.argv[1:] if argv is None else argv),
-        "device": f"cpu, {torch.get_num_threads()} threads",
-        "platform": platform.platform(),
-        "torch": torch.__version__,
-        "cpu_bf16": cpu_flags(),
-        "loadavg_before": [round(x, 2) for x in load_before],
-        "loadavg_after": [round(x, 2) for x in os.getloadavg()],
-        "wall_s": round(time.perf_counter() - t0, 1),
-        "rows": rows,
-    }
     path = Path(args.out)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp_path = path.with_suffix(".tmp")
-    tmp_path.write_text(json.dumps(out, indent=2))
-    tmp_path.replace(path)
+
+    def save() -> None:  # after every row: a long run cut short keeps what it measured
+        out = {
+            "command": "python bench/fast_paths.py " + " ".join(sys.argv[1:] if argv is None else argv),
+            "device": f"cpu, {torch.get_num_threads()} threads",
+            "platform": platform.platform(),
+            "torch": torch.__version__,
+            "cpu_bf16": cpu_flags(),
+            "loadavg_before": [round(x, 2) for x in load_before],
+            "loadavg_now": [round(x, 2) for x in os.getloadavg()],
+            "wall_s": round(time.perf_counter() - t0, 1),
+            "rows": rows,
+        }
+        tmp_path = path.with_suffix(".tmp")
+        tmp_path.write_text(json.dumps(out, indent=2))
+        tmp_path.replace(path)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        data = Path(args.data) if args.data else cpu_rows.collect_demos(Path(tmp) / "data")
+        for key in dict.fromkeys([*sdpa_methods, *methods]):
+            method = cpu_rows.BY_KEY[key]
+            work = Path(tmp) / key
+            batches, stats = batches_of(method, data, work / "data", args.steps)
+            if key in sdpa_methods:
+                rows.append(sdpa_row(method, data, work, batches[0], stats))
+                print(json.dumps(rows[-1]), flush=True)
+                save()
+            for v in variants if key in methods else ():
+                rows.append(compare(method, v, data, work, batches, stats, args.warmup))
+                print(json.dumps(rows[-1]), flush=True)
+                save()
     print(f"wrote {path}")
     return 0
 

@@ -34,6 +34,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 METHODS = ["dp", "mae_diffusion", "mae_select"]
+PAPER_MVMAE = (
+    "--model.init_args.mvmae={patch_size: 16, embed_dim: 512, depth: 12, num_heads: 8, "
+    "decoder_embed_dim: 512, decoder_depth: 8, decoder_num_heads: 8}"
+)
+"""The paper's MV-MAE, freshly initialised (no pretraining file at hand)."""
 
 
 def build(method: str, cpu: bool, extra: Sequence[str] = ()):
@@ -49,12 +54,8 @@ def build(method: str, cpu: bool, extra: Sequence[str] = ()):
     ]
     if cpu:
         args[2:2] = ["--config", str(ROOT / "configs" / "cpu.yaml")]
-    elif method != "dp":
-        # Paper size without a pretraining file: the same architecture, freshly initialised.
-        args += [
-            "--model.init_args.mvmae={patch_size: 16, embed_dim: 512, depth: 12, num_heads: 8, "
-            "decoder_embed_dim: 512, decoder_depth: 8, decoder_num_heads: 8}"
-        ]
+    elif method.startswith("mae"):
+        args.append(PAPER_MVMAE)
     args += list(extra)
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore")

@@ -163,6 +163,49 @@ def perf(d: dict) -> list[str]:
     return lines
 
 
+def profile(d: dict) -> list[str]:
+    load = ", ".join(str(x) for x in d["loadavg_before"])
+    return [
+        f"Where a training step goes (`{d['command']}`, {d['device']}, load average {load}): shares of a "
+        "profiled step; encoder = MV-MAE or ResNet; L_MAE, decoder and selector include their backward.",
+        "",
+        d["table_md"],
+    ]
+
+
+def fast_paths(d: dict) -> list[str]:
+    lines = [
+        f"Fast paths, each side by side with the default (`{d['command']}`, {d['device']}):",
+        "",
+        "| method | variant | default samples/s | variant samples/s | speedup | max rel. loss difference |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in d["rows"]:
+        if "speedup" in r:
+            lines.append(
+                f"| {r['method']} | {r['variant']} | {r['default_samples_per_s']} | "
+                f"{r['variant_samples_per_s']} | {r['speedup']}x | {r['max_rel_loss_diff']} |"
+            )
+        else:
+            lines.append(f"| {r['method']} | {r['variant']} | {r['status']} | | | |")
+    return lines
+
+
+def threads(d: dict) -> list[str]:
+    lines = [
+        f"Threads or processes (`{d['command']}`, {d['cpus']} cores): summed training samples/s.",
+        "",
+        "| method | 1 run x 2 threads | 2 runs x 1 thread | ratio | better |",
+        "|---|---|---|---|---|",
+    ]
+    for m, s in d["summary"].items():
+        lines.append(
+            f"| {m} | {s['1x2_samples_per_s']} | {s['2x1_samples_per_s']} | {s['2x1_over_1x2']} "
+            f"| {s['better']} |"
+        )
+    return lines
+
+
 def main() -> int:
     for name, fn in (
         ("expert_success", experts),
@@ -171,12 +214,14 @@ def main() -> int:
         ("mae_speed", mae),
         ("policy_speed", policy),
         ("perf", perf),
-        ("mae_speed_gpu", mae),
-        ("policy_speed_gpu", policy),
-        ("perf_gpu", perf),
+        ("profile", profile),
+        ("fast_paths", fast_paths),
+        ("threads", threads),
+        ("gpu/mae_speed", mae),
+        ("gpu/perf", perf),
     ):
         d = load(name)
-        if d is None and name.endswith("_gpu"):
+        if d is None and name.startswith("gpu/"):
             continue  # written by bench/gpu.sh on a GPU machine only
         if d is None:
             print(f"(no bench/results/{name}.json yet)\n")

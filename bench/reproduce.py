@@ -479,6 +479,8 @@ def run_row(task: str, row: Row, work: Path, s: dict, mae: dict | None, threads:
             str(out),
             "--no-progress",
             "--fresh",
+            "--device",
+            str(ev.get("device", "cpu")),
         ],
         work / "logs" / f"{row.key}.eval.txt",
         work,
@@ -849,6 +851,7 @@ def write_benchmarks(path: Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
+    global SIZE_FILE, RESULTS
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--task", help="the task (configs/<task>_mae_select.yaml must exist)")
     ap.add_argument("--tables", default="table1", help=f"comma-separated: {', '.join(TABLES)}")
@@ -857,7 +860,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fresh", action="store_true", help="forget this task's earlier results")
     ap.add_argument("--report", action="store_true", help="only rebuild BENCHMARKS.md")
     ap.add_argument("--benchmarks", default=str(ROOT / "BENCHMARKS.md"), help="the Markdown file written")
+    ap.add_argument("--size", default=None, help="the size file (default bench/repro_cpu.yaml)")
+    ap.add_argument("--results", default=None, help="folder of the results (default bench/results)")
     a = ap.parse_args(argv)
+    if a.size:
+        if not Path(a.size).is_file():
+            ap.error(f"--size {a.size}: no such file (a size file like bench/repro_cpu.yaml)")
+        SIZE_FILE = Path(a.size).resolve()
+    if a.results:
+        RESULTS = Path(a.results).resolve()
+        RESULTS.mkdir(parents=True, exist_ok=True)
     if not a.report:
         if not a.task:
             ap.error("--task is required (or --report)")

@@ -1,0 +1,101 @@
+"""bench/gpu.sh: its tiny mode end to end on the CPU (bf16 mixed precision, DataLoader workers, the
+medium-size reproduce.py rows and their evaluation), and the summary of a call whose step failed."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "bench"))
+
+import gpu_run  # noqa: E402
+import perf  # noqa: E402
+import reproduce  # noqa: E402
+
+
+@pytest.mark.slow  # collection, pretraining, 5 + 3 fits and evaluation: minutes on 2 cores
+def test_tiny_call_writes_every_result(tmp_path):
+    out, work = tmp_path / "out", tmp_path / "work"
+    env = {**os.environ, "OUT": str(out), "WORK": str(work), "PY": sys.executable, "OMP_NUM_THREADS": "1"}
+    done = subprocess.run(
+        ["bash", str(ROOT / "bench" / "gpu.sh"), "--tiny"], cwd=ROOT, env=env, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    summary = json.loads((out / "gpu.json").read_text())
+    assert summary["all_steps_ok"]
+    assert [s["step"] for s in summary["steps"]] == ["train_speed", "medium"]
+    rows = {r["method"]: r for r in summary["train_speed"]}
+    assert sorted(rows) == sorted(reproduce_methods())
+    for r in rows.values():
+        assert r["precision"] == "bf16-mixed" and r["num_workers"] == 1 and r["train_samples_per_s"] > 0
+    medium = summary["medium"]
+    assert sorted(medium["rows"]) == ["mae_diffusion_left", "mae_diffusion_top", "mae_select"]
+    assert medium["best_fixed_view"]["row"] in ("mae_diffusion_left", "mae_diffusion_top")
+    assert 0.0 <= medium["mae_select"]["success_rate"] <= 1.0
+    assert "mae_select_minus_best_fixed" in medium
+    assert (out / "BENCHMARKS_gpu.md").exists()
+
+
+def reproduce_methods() -> list[str]:
+    import cpu_rows
+
+    return list(cpu_rows.BY_KEY)
+
+
+def test_summary_reports_a_timed_out_step(tmp_path):
+    (tmp_path / "steps.jsonl").write_text(
+        json.dumps({"step": "train_speed", "rc": 0, "wall_s": 50, "limit_s": 120})
+        + "\n"
+        + json.dumps({"step": "medium", "rc": 124, "wall_s": 240, "limit_s": 240})
+        + "\n"
+    )
+    assert gpu_run.main(["summary", "--out", str(tmp_path)]) == 1
+    summary = json.loads((tmp_path / "gpu.json").read_text())
+    assert not summary["all_steps_ok"]
+    assert summary["wall_s"] == 290
+    assert summary["medium"] is None and summary["train_speed"] is None
+
+
+def test_medium_picks_the_best_fixed_view(tmp_path):
+    def row(views, rate):
+        return {"views": views, "success_rate": rate, "ci95": [0, 1], "view_counts": {"overall": {}}}
+
+    (tmp_path / "repro_box_in_bin.json").write_text(
+        json.dumps(
+            {
+                "task": "box_in_bin",
+                "rows": {
+                    "mae_diffusion_top": row(["top"], 0.2),
+                    "mae_diffusion_left": row(["left"], 0.5),
+                    "mae_select": row("select", 0.4),
+                },
+            }
+        )
+    )
+    m = gpu_run.medium(tmp_path)
+    assert m["best_fixed_view"]["row"] == "mae_diffusion_left"
+    assert m["mae_select_minus_best_fixed"] == pytest.approx(-0.1)
+
+
+def test_reproduce_names_a_missing_size_file(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        reproduce.main(["--task", "box_in_bin", "--size", str(tmp_path / "nope.yaml")])
+    assert "--size" in capsys.readouterr().err
+
+
+def test_perf_targets_divide_two_entries_of_one_run():
+    rows = [
+        {"method": "mae_diffusion", "size": "cpu", "train_samples_per_s": 100.0},
+        {"method": "mae_select", "size": "cpu", "train_samples_per_s": 40.0},
+        {"method": "mae_select", "size": "paper", "train_samples_per_s": 1.0},
+    ]
+    t = perf.targets(rows)["mae_select_cost_over_mae_diffusion"]
+    assert t["ratio"] == 2.5 and t["bound"] == 2.2 and not t["met"]
+    row = perf.with_chunk_budget({"chunk_size": 20, "latency_ms_median": 100.0})
+    assert row["chunk_duration_ms"] == 400.0 and row["latency_over_chunk_duration"] == 0.25
