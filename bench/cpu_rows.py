@@ -116,6 +116,16 @@ def fit(cli) -> None:
         cli.trainer.fit(cli.model, datamodule=cli.datamodule)
 
 
+def write_json(path: str | Path, obj: dict) -> Path:
+    """``obj`` as JSON at ``path`` (its folder created), never half-written."""
+    from maeselect.data.stats import write_json_atomic
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(path, obj)
+    return path
+
+
 def threads(n: int) -> None:
     """Intra-op threads of this process (the CPU size runs on 1 or 2)."""
     import torch

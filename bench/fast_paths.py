@@ -244,6 +244,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--warmup", type=int, default=2)
     p.add_argument("--data", default=None, help="demonstrations to reuse (default: collect 4 fresh ones)")
     p.add_argument("--out", default=str(ROOT / "bench" / "results" / "fast_paths.json"))
+    p.add_argument("--merge", action="store_true", help="keep --out's rows of other (method, variant) pairs")
     args = p.parse_args(argv)
     methods = args.methods.split(",")
     variants = args.variants.split(",")
@@ -258,11 +259,25 @@ def main(argv: list[str] | None = None) -> int:
     rows: list[dict] = []
     t0 = time.perf_counter()
     path = Path(args.out)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    command = "python bench/fast_paths.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    earlier: list[dict] = []
+    if args.merge and path.exists():
+        # Rows of earlier runs for other (method, variant) pairs; each row names the run it came from.
+        mine = {(m, v) for m in methods for v in variants} | {(m, "sdpa") for m in sdpa_methods}
+        before = json.loads(path.read_text())
+        earlier = [r for r in before["rows"] if (r["method"], r["variant"]) not in mine]
+        for r in earlier:  # rows written before rows named their run
+            r.setdefault("command", before["command"])
+
+    def keep(row: dict) -> None:
+        row.update(command=command, loadavg_1min=round(os.getloadavg()[0], 2))
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+        save()
 
     def save() -> None:  # after every row: a long run cut short keeps what it measured
         out = {
-            "command": "python bench/fast_paths.py " + " ".join(sys.argv[1:] if argv is None else argv),
+            "command": command,
             "device": f"cpu, {torch.get_num_threads()} threads",
             "platform": platform.platform(),
             "torch": torch.__version__,
@@ -270,11 +285,9 @@ def main(argv: list[str] | None = None) -> int:
             "loadavg_before": [round(x, 2) for x in load_before],
             "loadavg_now": [round(x, 2) for x in os.getloadavg()],
             "wall_s": round(time.perf_counter() - t0, 1),
-            "rows": rows,
+            "rows": earlier + rows,
         }
-        tmp_path = path.with_suffix(".tmp")
-        tmp_path.write_text(json.dumps(out, indent=2))
-        tmp_path.replace(path)
+        cpu_rows.write_json(path, out)
 
     with tempfile.TemporaryDirectory() as tmp:
         data = Path(args.data) if args.data else cpu_rows.collect_demos(Path(tmp) / "data")
@@ -283,13 +296,9 @@ def main(argv: list[str] | None = None) -> int:
             work = Path(tmp) / key
             batches, stats = batches_of(method, data, work / "data", args.steps)
             if key in sdpa_methods:
-                rows.append(sdpa_row(method, data, work, batches[0], stats))
-                print(json.dumps(rows[-1]), flush=True)
-                save()
+                keep(sdpa_row(method, data, work, batches[0], stats))
             for v in variants if key in methods else ():
-                rows.append(compare(method, v, data, work, batches, stats, args.warmup))
-                print(json.dumps(rows[-1]), flush=True)
-                save()
+                keep(compare(method, v, data, work, batches, stats, args.warmup))
     print(f"wrote {path}")
     return 0
 

@@ -41,13 +41,6 @@ SIZES = {
 }
 
 
-def atomic_json(path: Path, obj) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2))
-    tmp.replace(path)
-
-
 def speed_args(method: cpu_rows.Method, size: str, data: Path, work: Path, a) -> list[str]:
     _, overlays, mae_extra = SIZES[size]
     args = ["--config", str(ROOT / "configs" / f"{TASK}_{method.config}.yaml")]
@@ -129,7 +122,7 @@ def speed(a) -> int:
                 }
             )
             print(json.dumps(rows[-1]), flush=True)
-    atomic_json(
+    cpu_rows.write_json(
         Path(a.out),
         {
             "command": "python bench/gpu_run.py " + " ".join(sys.argv[1:]),
@@ -195,7 +188,7 @@ def summary(a) -> int:
         "medium": medium(out),
         "other_results": sorted(p.name for p in out.glob("*.json") if p.name not in ("gpu.json",)),
     }
-    atomic_json(out / "gpu.json", result)
+    cpu_rows.write_json(out / "gpu.json", result)
     print(json.dumps({k: result[k] for k in ("device", "all_steps_ok", "wall_s", "medium")}, indent=2))
     return 0 if result["all_steps_ok"] else 1
 

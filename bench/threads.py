@@ -138,11 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         "summary": summary,
         "rows": rows,
     }
-    path = Path(args.out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp_path = path.with_suffix(".tmp")
-    tmp_path.write_text(json.dumps(out, indent=2))
-    tmp_path.replace(path)
+    path = cpu_rows.write_json(args.out, out)
     print(json.dumps(summary, indent=2))
     print(f"wrote {path}")
     return 0

@@ -288,11 +288,7 @@ def main(argv: list[str] | None = None) -> int:
         "rows": rows,
         "table_md": table_md(rows),
     }
-    path = Path(args.out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp_path = path.with_suffix(".tmp")
-    tmp_path.write_text(json.dumps(out, indent=2))
-    tmp_path.replace(path)
+    path = cpu_rows.write_json(args.out, out)
     print(out["table_md"])
     print(f"wrote {path}")
     return 0
