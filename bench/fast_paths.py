@@ -175,7 +175,9 @@ def compare(
         lb.append(b)
     batch = int(batches[0]["images"].shape[0])
     default_sps, variant_sps = batch * len(ta) / sum(ta), batch * len(tb) / sum(tb)
+    extra = optimizer_alone(base, var) if variant.startswith("adamw") else {}
     return {
+        **extra,
         "method": method.key,
         "variant": variant,
         "default_samples_per_s": round(default_sps, 2),
@@ -187,6 +189,22 @@ def compare(
         "steps_timed": len(ta),
         "warmup_steps": warmup,
         "build_s": round(build_s, 1),
+    }
+
+
+def optimizer_alone(base: Trainer, var: Trainer, reps: int = 20) -> dict:
+    """The AdamW step alone, default against variant in turn on the last step's gradients: a small
+    part of a step, so measured apart from the noise of the whole step."""
+    ta, tb = [], []
+    for i in range(reps):
+        for t, out in ((base, ta), (var, tb)) if i % 2 == 0 else ((var, tb), (base, ta)):
+            t0 = time.perf_counter()
+            t.opt.step()
+            out.append(time.perf_counter() - t0)
+    return {
+        "optimizer_ms_default": round(1000 * statistics.median(ta), 2),
+        "optimizer_ms_variant": round(1000 * statistics.median(tb), 2),
+        "optimizer_speedup": round(statistics.median(ta) / statistics.median(tb), 2),
     }
 
 
