@@ -130,8 +130,6 @@ def perf(d: dict) -> list[str]:
         f"{ld['mae_select_train_samples_per_s']} = {ld['ratio']} | >= {ld['target']} |",
         f"| evaluation s per episode: physics / rendering / policy | {per['physics_s']} / "
         f"{per['rendering_s']} / {per['policy_s']} | |",
-        f"| policy share of an episode | {ev['policy_fraction']:.0%} | "
-        f"<= {ev['target_policy_fraction']:.0%} |",
         f"| rendering only the selected camera instead of both: saving | {rd['saving_fraction']:.0%} "
         f"({rd['selected_only_s_per_episode']} vs {rd['all_candidates_s_per_episode']} s per episode) | |",
     ]
@@ -140,15 +138,71 @@ def perf(d: dict) -> list[str]:
         lines.append(
             f"| policy ms per chunk: {ls['ddim_steps']} DDIM steps / 1 step; fixed part; per DDIM step "
             f"| {ls['ms_per_chunk']} / {ls['ms_per_chunk_1_step']}; {ls['ms_fixed']}; "
-            f"{ls['ms_per_ddim_step']} "
-            f"| <= {ls['ms_per_chunk_for_25_percent']} for 25% |"
+            f"{ls['ms_per_ddim_step']} | |"
         )
+        if "chunk_duration_ms" in ls:
+            lines.append(
+                f"| policy latency per chunk / the chunk's duration (T / 50 Hz) | {ls['ms_per_chunk']} / "
+                f"{ls['chunk_duration_ms']:.0f} ms = {ls['latency_over_chunk_duration']:.2f} | < 1 |"
+            )
+    for r in d.get("training_and_latency", []):
+        if "latency_over_chunk_duration" in r:
+            lines.append(
+                f"| {r['method']} ({r['size']} size, T={r['chunk_size']}): latency per chunk / its duration "
+                f"| {r['latency_ms_median']} / {r['chunk_duration_ms']:.0f} ms = "
+                f"{r['latency_over_chunk_duration']:.2f} | < 1 |"
+            )
+    for t in d.get("targets", {}).values():
+        lines.append(f"| {t['what']} | {t['ratio']} | <= {t['bound']} |")
     for task, c in d.get("collection", {}).items():
         if task != "source":
             lines.append(
                 f"| collection / raw rate, `{task}`, 1 / 2 workers | {c['workers_1']['ratio']:.2f} / "
                 f"{c['workers_2']['ratio']:.2f} | >= 0.8 |"
             )
+    return lines
+
+
+def profile(d: dict) -> list[str]:
+    load = ", ".join(str(x) for x in d["loadavg_before"])
+    return [
+        f"Where a training step goes (`{d['command']}`, {d['device']}, load average {load}): shares of a "
+        "profiled step; encoder = MV-MAE or ResNet; L_MAE, decoder and selector include their backward.",
+        "",
+        d["table_md"],
+    ]
+
+
+def fast_paths(d: dict) -> list[str]:
+    lines = [
+        f"Fast paths, each side by side with the default (`{d['command']}`, {d['device']}):",
+        "",
+        "| method | variant | default samples/s | variant samples/s | speedup | max rel. loss difference |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in d["rows"]:
+        if "speedup" in r:
+            lines.append(
+                f"| {r['method']} | {r['variant']} | {r['default_samples_per_s']} | "
+                f"{r['variant_samples_per_s']} | {r['speedup']}x | {r['max_rel_loss_diff']} |"
+            )
+        else:
+            lines.append(f"| {r['method']} | {r['variant']} | {r['status']} | | | |")
+    return lines
+
+
+def threads(d: dict) -> list[str]:
+    lines = [
+        f"Threads or processes (`{d['command']}`, {d['cpus']} cores): summed training samples/s.",
+        "",
+        "| method | 1 run x 2 threads | 2 runs x 1 thread | ratio | better |",
+        "|---|---|---|---|---|",
+    ]
+    for m, s in d["summary"].items():
+        lines.append(
+            f"| {m} | {s['1x2_samples_per_s']} | {s['2x1_samples_per_s']} | {s['2x1_over_1x2']} "
+            f"| {s['better']} |"
+        )
     return lines
 
 
@@ -160,12 +214,14 @@ def main() -> int:
         ("mae_speed", mae),
         ("policy_speed", policy),
         ("perf", perf),
-        ("mae_speed_gpu", mae),
-        ("policy_speed_gpu", policy),
-        ("perf_gpu", perf),
+        ("profile", profile),
+        ("fast_paths", fast_paths),
+        ("threads", threads),
+        ("gpu/mae_speed", mae),
+        ("gpu/perf", perf),
     ):
         d = load(name)
-        if d is None and name.endswith("_gpu"):
+        if d is None and name.startswith("gpu/"):
             continue  # written by bench/gpu.sh on a GPU machine only
         if d is None:
             print(f"(no bench/results/{name}.json yet)\n")
