@@ -58,10 +58,19 @@ class Entry:
     args: tuple[str, ...] = ()
 
 
+FROZEN = ("--model.init_args.freeze_mae=true",)
+CACHED = (*FROZEN, "--model.init_args.context_cache=true")
+CONTEXT_STE = ("--model.init_args.objective_args={space: context}",)
 ENTRIES = (
     Entry("dp", "dp"),
     Entry("mae_diffusion", "mae_diffusion"),
     Entry("mae_select", "mae_select"),
+    # The frozen-MV-MAE fast path (issue 19): contexts under no_grad, no L_MAE, the estimator in
+    # context space; then with every frame's context cached (the steady state after one epoch:
+    # the timed batch repeats, so its contexts come from the cache).
+    Entry("mae_select_frozen", "mae_select", (*FROZEN, *CONTEXT_STE)),
+    Entry("mae_select_cached", "mae_select", (*CACHED, *CONTEXT_STE)),
+    Entry("mae_select_cf_cached", "mae_select", (*CACHED, "--model.init_args.objective=counterfactual")),
 )
 
 
@@ -83,6 +92,13 @@ TARGETS = (
         "mae_diffusion",
         2.2,
         "MAE-Select's training cost per sample over MAE-Diffusion's, the paper's gradients (two chunks)",
+    ),
+    Target(
+        "mae_select_cached_cost_over_paper",
+        "mae_select_cached",
+        "mae_select",
+        0.25,
+        "MAE-Select on the frozen, cached MV-MAE against the paper's path: at least 4x its samples/s",
     ),
 )
 

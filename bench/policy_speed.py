@@ -73,6 +73,7 @@ def batch_for(model, b: int, device) -> dict:
         out[prefix + "qpos"] = torch.rand(b, s, generator=g)
         out[prefix + "actions"] = torch.rand(b, t, a, generator=g)
         out[prefix + "is_pad"] = torch.zeros(b, t, dtype=torch.bool)
+    out["episode"], out["t"] = torch.arange(b), torch.zeros(b, dtype=torch.long)
     return {k: x.to(device) for k, x in out.items()}
 
 

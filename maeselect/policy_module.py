@@ -420,8 +420,11 @@ class PolicyModule(L.LightningModule):
             qpos = qpos * ~hidden[:, None]
         return qpos, actions, batch[prefix + "is_pad"].bool(), hidden
 
-    def _frame_keys(self, batch: ChunkBatch, offset: int, hidden: torch.Tensor) -> torch.Tensor:
-        """(B,) ids of the frames at ``t + offset``, qpos hidden or not: the context cache's keys."""
+    def _frame_keys(self, batch: ChunkBatch, offset: int, hidden: torch.Tensor) -> torch.Tensor | None:
+        """(B,) ids of the frames at ``t + offset``, qpos hidden or not: the context cache's keys
+        (None without a cache)."""
+        if getattr(self.observation, "cache", None) is None:
+            return None
         t = batch["t"].long() + offset
         return (batch["episode"].long() * 2**32 + t) * 2 + hidden.long()
 
@@ -443,9 +446,8 @@ class PolicyModule(L.LightningModule):
             # Every camera in one encoder call: (B*V, 1, ...) camera-minor, back to (B, V, N, D).
             views = to_float(raw.reshape(b * v, 1, *raw.shape[2:]))
             ids = torch.arange(v, device=raw.device).repeat(b)
-            out = self.observation(
-                views, ids[:, None], qpos.repeat_interleave(v, 0), keys=keys.repeat_interleave(v, 0)
-            )
+            keys_v = keys.repeat_interleave(v, 0) if keys is not None else None
+            out = self.observation(views, ids[:, None], qpos.repeat_interleave(v, 0), keys=keys_v)
             return out.reshape(b, v, *out.shape[1:])
 
         images = to_float(raw) if self.objective.needs_images else None
