@@ -1,0 +1,147 @@
+"""bench/view_oracle.py and bench/view_schedule.py on a real (tiny) view-choosing checkpoint, real
+held-out demonstrations and real closed-loop episodes."""
+
+from __future__ import annotations
+
+import functools
+import json
+import sys
+from pathlib import Path
+
+import lightning as L
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "bench"))
+
+import view_oracle  # noqa: E402
+import view_schedule  # noqa: E402
+
+SIZE = 32
+TINY_MAE = dict(
+    patch_size=8,
+    embed_dim=32,
+    depth=1,
+    num_heads=2,
+    decoder_embed_dim=32,
+    decoder_depth=1,
+    decoder_num_heads=2,
+    mask_ratio=0.75,
+    masked_views=1,
+)
+
+
+@pytest.fixture(scope="module")
+def ckpt(tmp_path_factory):
+    from maeselect.data import ChunkDataModule
+    from maeselect.models.decoders.diffusion import DiffusionDecoder
+    from maeselect.models.selector import ViewSelector
+    from maeselect.policy_module import PolicyModule
+    from maeselect.sim.collect import collect
+
+    tmp = tmp_path_factory.mktemp("viewchoice")
+    collect(
+        "box_in_bin",
+        tmp / "data",
+        episodes=3,
+        cameras=["top", "left"],
+        image_size=SIZE,
+        seed=0,
+        progress=False,
+    )
+    linked = dict(cameras=["top", "left"], chunk_size=20, image_size=SIZE, task="box_in_bin")
+    dm = ChunkDataModule(
+        str(tmp / "data"), batch_size=8, num_workers=0, val_fraction=0.34, pairs=True, **linked
+    )
+    module = PolicyModule(
+        decoder=functools.partial(DiffusionDecoder, hidden_dim=32, layers=1, heads=2, num_inference_steps=3),
+        mvmae=TINY_MAE,
+        selector=functools.partial(ViewSelector, hidden=32, depth=1, heads=2),
+        objective="counterfactual",
+        stage_two_at=0.5,
+        frame_size=SIZE,
+        state_dim=7,
+        action_dim=7,
+        warmup_steps=2,
+        **linked,
+    )
+    L.seed_everything(0)
+    trainer = L.Trainer(
+        max_epochs=2,
+        limit_train_batches=2,
+        limit_val_batches=1,
+        logger=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        num_sanity_val_steps=0,
+        default_root_dir=tmp,
+    )
+    trainer.fit(module, dm)
+    path = tmp / "runs" / "tiny" / "version_0" / "checkpoints" / "last.ckpt"
+    path.parent.mkdir(parents=True)
+    trainer.save_checkpoint(path)
+    return path, tmp
+
+
+def test_oracle_reports_every_phase_and_the_signal(ckpt, tmp_path, monkeypatch):
+    path, tmp = ckpt
+    monkeypatch.setattr(view_oracle, "RESULTS", tmp_path)
+    assert (
+        view_oracle.main(
+            [
+                "--ckpt",
+                str(path),
+                "--episodes",
+                "2",
+                "--draws",
+                "2",
+                "--stride",
+                "20",
+                "--work",
+                str(tmp / "work"),
+                "--name",
+                "tiny",
+            ]
+        )
+        == 0
+    )
+    rep = json.loads((tmp_path / "view_oracle_box_in_bin_tiny.json").read_text())
+    # The held-out demonstrations replay exactly in the simulator (their phases are real).
+    assert rep["heldout"]["replay_max_qpos_deviation"] < 1e-6
+    allp = rep["phases"]["all"]
+    assert allp["n"] == rep["chunk_pairs"] > 0
+    assert sum(allp["best_fraction"].values()) == pytest.approx(1.0, abs=1e-3)
+    # Taking the per-chunk best camera can never lose to any fixed camera.
+    assert allp["oracle_loss"] <= min(allp["mean_loss"].values()) + 1e-9
+    assert sum(p["n"] for k, p in rep["phases"].items() if k != "all") == allp["n"]
+    for space in ("pixel", "context"):
+        s = rep["straight_through"][space]
+        assert s["sign_agreement"] is None or 0 <= s["sign_agreement"] <= 1
+    assert "corr_with_mean_intensity_term" in rep["straight_through"]["pixel"]
+    assert 0 <= rep["selector_gt_vs_predicted_chunk"]["same_choice"] <= 1  # its selector trained
+    assert (tmp_path / "view_oracle_box_in_bin_tiny.png").read_bytes().startswith(b"\x89PNG")
+
+
+def test_schedules_drive_the_cameras(ckpt, tmp_path, monkeypatch):
+    path, tmp = ckpt
+    monkeypatch.setattr(view_schedule, "RESULTS", tmp_path)
+    args = [
+        "--ckpt",
+        str(path),
+        "--schedules",
+        "fixed:left,time:2:top>left",
+        "--episodes",
+        "1",
+        "--work",
+        str(tmp / "work"),
+        "--name",
+        "tiny",
+    ]
+    assert view_schedule.main(args) == 0
+    rep = json.loads((tmp_path / "view_schedule_box_in_bin_tiny.json").read_text())
+    fixed, timed = rep["schedules"]["fixed:left"], rep["schedules"]["time:2:top>left"]
+    assert fixed["view_counts"]["overall"]["top"] == 0 and fixed["view_counts"]["overall"]["left"] > 0
+    per_chunk = timed["view_counts"]["overall"]
+    assert per_chunk["top"] == 2 and per_chunk["left"] > 0  # two chunks on top, then left
+    with pytest.raises(SystemExit, match="not among the policy's"):
+        view_schedule.main([*args[:2], "--schedules", "fixed:wrist", *args[4:]])
