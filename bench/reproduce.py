@@ -865,11 +865,20 @@ def picture(name: str) -> Path | None:
     return path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
 
 
+def _save(fig, out: Path) -> Path:
+    tmp = out.with_name(f".{out.name}.tmp.png")
+    fig.savefig(tmp, dpi=110)
+    os.replace(tmp, out)
+    return out
+
+
 def stages_png(d: dict) -> Path | None:
-    """Bar chart of how far each current row of a task got: the fraction of the evaluation episodes
-    that reached each reward stage (the last stage is the success rate), ``repro_<task>_stages.png``.
+    """One picture per task, ``repro_<task>_stages.png``, from its results JSON: for every current row
+    (a view-agnostic row once per camera), the success rate with its 95% Wilson interval, and beside
+    it the fraction of the evaluation episodes that reached each stage of the task.
     """
-    rows = dict(sorted(current(d).items(), key=lambda kv: (kv[1]["views"] == "select", kv[0])))
+    rows = expand_view_evals(current(d))
+    rows = dict(sorted(rows.items(), key=lambda kv: (kv[1]["views"] == "select", kv[0]), reverse=True))
     if not rows:
         return None
     import matplotlib
@@ -877,27 +886,64 @@ def stages_png(d: dict) -> Path | None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    keys = list(rows)
     stages = list(next(iter(rows.values()))["stage_fractions"])
-    fig, ax = plt.subplots(figsize=(2.4 + 0.9 * len(rows), 3.2))
+    n = next(iter(rows.values()))["n_episodes"]
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 1.2 + 0.32 * len(keys)), sharey=True)
+    y = range(len(keys))
+    rate = [rows[k]["success_rate"] for k in keys]
+    lo = [rows[k]["success_rate"] - rows[k]["ci95"][0] for k in keys]
+    hi = [rows[k]["ci95"][1] - rows[k]["success_rate"] for k in keys]
+    colors = ["tab:red" if rows[k]["views"] == "select" else "tab:blue" for k in keys]
+    a1.barh(y, rate, xerr=[lo, hi], color=colors, alpha=0.8, capsize=2)
+    a1.set_yticks(list(y), keys, fontsize=7)
+    a1.set_xlim(0, 1)
+    a1.set_xlabel(f"success over {n} episodes, 95% Wilson interval (red: the policy chooses its camera)",
+                  fontsize=7)
     width = 0.8 / len(stages)
     for i, stage in enumerate(stages):
-        ax.bar(
-            [k + (i - (len(stages) - 1) / 2) * width for k in range(len(rows))],
-            [r["stage_fractions"].get(stage, 0.0) for r in rows.values()],
-            width,
-            label=stage,
-        )
-    ax.set_xticks(range(len(rows)), list(rows), rotation=30, ha="right", fontsize=8)
-    ax.set_ylim(0, 1)
-    ax.set_ylabel(f"fraction of {next(iter(rows.values()))['n_episodes']} episodes")
-    ax.set_title(f"{d['task']}: stages reached per row", fontsize=9)
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+        a2.barh([k + (i - (len(stages) - 1) / 2) * width for k in y],
+                [rows[key]["stage_fractions"].get(stage, 0.0) for key in keys], width, label=stage)
+    a2.set_xlim(0, 1)
+    a2.set_xlabel("fraction of episodes that reached each stage", fontsize=7)
+    a2.legend(fontsize=6, loc="lower right")
+    fig.suptitle(f"{d['task']}: every row, the same demonstrations and evaluation seeds", fontsize=9)
     fig.tight_layout()
-    out = RESULTS / f"repro_{d['task']}_stages.png"
-    tmp = out.with_name(f".{out.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
+    out = _save(fig, RESULTS / f"repro_{d['task']}_stages.png")
     plt.close(fig)
-    os.replace(tmp, out)
+    return out
+
+
+def views_png(d: dict) -> Path | None:
+    """``repro_<task>_views_per_phase.png``: for each current row that chose its camera, the share of
+    each camera among the chunks that started in each task phase."""
+    rows = {
+        k: r for k, r in current(d).items() if r["views"] == "select" and r["view_counts"].get("per_stage")
+    }
+    if not rows:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cams = d["cameras"]
+    fig, axes = plt.subplots(1, len(rows), figsize=(2.2 * len(rows) + 1, 2.6), sharey=True, squeeze=False)
+    for ax, (key, r) in zip(axes[0], rows.items(), strict=True):
+        per = {p: c for p, c in r["view_counts"]["per_stage"].items() if sum(c.values())}
+        bottom = [0.0] * len(per)
+        for cam in cams:
+            share = [c[cam] / sum(c.values()) for c in per.values()]
+            ax.bar(list(per), share, bottom=bottom, label=cam)
+            bottom = [b + v for b, v in zip(bottom, share, strict=True)]
+        ax.set_title(key, fontsize=7)
+        ax.tick_params(axis="x", labelsize=6, rotation=30)
+    axes[0][0].set_ylabel("share of chunks", fontsize=7)
+    axes[0][-1].legend(fontsize=6)
+    fig.suptitle(f"{d['task']}: the camera chosen, per task phase", fontsize=9)
+    fig.tight_layout()
+    out = _save(fig, RESULTS / f"repro_{d['task']}_views_per_phase.png")
+    plt.close(fig)
     return out
 
 
@@ -908,6 +954,8 @@ def write_benchmarks(path: Path) -> Path:
     for d in results:
         give_rows_own_settings(d)
     charts = {d["task"]: stages_png(d) for d in results}
+    for d in results:
+        views_png(d)
     tmp.write_text(benchmarks_md(results, charts))
     os.replace(tmp, path)
     return path
