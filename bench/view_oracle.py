@@ -144,6 +144,11 @@ def measure(ckpt: str, episodes: int, draws: int, stride: int, batch: int, work:
     module = policy.module
     if not module.selecting:
         raise SystemExit(f"{ckpt} is a fixed-view policy ({module.method}); give a view-choosing one")
+    # The pixel-space signal needs dL/do through the MV-MAE: run it with autograd even if it trained
+    # frozen (the same forward), and without a context cache (nothing here is a training frame).
+    module.observation.frozen = False
+    if hasattr(module.observation, "cache"):
+        module.observation.cache = None
     hp = module.hparams
     cams = list(module.cameras)
     data = heldout_data(hp.task, cams, int(hp.frame_size), episodes, work)
