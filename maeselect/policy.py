@@ -23,11 +23,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from maeselect.checkpoints import CheckpointError
 from maeselect.contract import Observation, PolicyOutput, center_crop
-
-
-class CheckpointError(ValueError):
-    """A checkpoint that cannot serve as a policy (wrong kind, missing statistics, other task)."""
 
 
 class CheckpointPolicy:

@@ -42,6 +42,7 @@ import lightning as L
 import torch
 from torch import nn
 
+from maeselect.checkpoints import CheckpointError
 from maeselect.contract import ChunkBatch
 from maeselect.models.decoders.base import ActionDecoder
 from maeselect.models.ema import EMA
@@ -257,8 +258,6 @@ class PolicyModule(L.LightningModule):
         }
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
-        from maeselect.policy import CheckpointError
-
         where = getattr(self._trainer, "ckpt_path", None) if self._trainer is not None else None
         where = f"checkpoint {where}" if where else "the checkpoint"
         saved = checkpoint.get("maeselect", {}).get("spec")

@@ -5,7 +5,8 @@
 The module owns the loss of Eq. 1 (computed by :class:`~maeselect.models.mvmae.MVMAE`), the qpos
 normaliser (built from the data module's ``stats`` in :meth:`MAEPretrainModule.setup` and kept in the
 checkpoint), AdamW with a per-step linear warm-up and cosine decay, and the reconstruction images.
-The joint-training stage rebuilds the MV-MAE from a checkpoint with :func:`load_mvmae`.
+The joint-training stage rebuilds the MV-MAE from a checkpoint with
+:func:`maeselect.checkpoints.load_mvmae`.
 
 Configuration (LightningCLI): the MV-MAE is a nested ``class_path``::
 
@@ -29,12 +30,10 @@ import numpy as np
 import torch
 from torch.optim.lr_scheduler import LambdaLR
 
+from maeselect.checkpoints import CHECKPOINT_KEY, MVMAE_CLASS_PATH, mvmae_from_config
 from maeselect.models.mvmae import MVMAE
 from maeselect.normalize import MODES, Normalizer
 
-CHECKPOINT_KEY = "mvmae"
-"""Top-level checkpoint entry holding the MV-MAE's constructor arguments (``{"config": {...}}``)."""
-MVMAE_CLASS_PATH = "maeselect.models.mvmae.MVMAE"
 IMAGE_KEY = "val/reconstruction"
 VIS_SEED = 1234
 """Seed of the masking drawn for validation loss and images, fixed so epochs are comparable."""
@@ -363,50 +362,3 @@ def run_dir(trainer: pl.Trainer) -> str:
         version = logger.version if isinstance(logger.version, str) else f"version_{logger.version}"
         return os.path.join(save_dir, str(logger.name), version)
     return trainer.default_root_dir
-
-
-# -- loading ---------------------------------------------------------------------------------------
-def mvmae_from_config(config: dict) -> MVMAE:
-    """An untrained MVMAE from its constructor arguments, bare or as ``{"class_path", "init_args"}``."""
-    if "init_args" in config or "class_path" in config:
-        if config.get("class_path", MVMAE_CLASS_PATH) not in (MVMAE_CLASS_PATH, "MVMAE"):
-            raise ValueError(f"expected class_path {MVMAE_CLASS_PATH}; got {config.get('class_path')!r}")
-        config = config.get("init_args", {})
-    return MVMAE(**config)
-
-
-def load_mvmae(
-    ckpt_path: str | Path, map_location: str | torch.device = "cpu", with_cameras: bool = False
-) -> MVMAE | tuple[MVMAE, list[str]]:
-    """Rebuild the pretrained MV-MAE from a :class:`MAEPretrainModule` checkpoint (no dataset needed).
-
-    With ``with_cameras`` returns ``(mvmae, cameras)``, the camera names in the order of the MV-MAE's
-    view ids. Raises ``FileNotFoundError`` when the file is missing and ``ValueError`` when it is not a
-    pretraining checkpoint (no ``mvmae`` entry or no ``mae.*`` weights) or has no camera names.
-    """
-    path = Path(ckpt_path)
-    if not path.is_file():
-        raise FileNotFoundError(f"MV-MAE checkpoint {path} does not exist")
-    try:
-        # Lightning checkpoints carry hyperparameter objects that weights_only loading refuses.
-        ckpt = torch.load(path, map_location=map_location, weights_only=False)
-    except Exception as e:  # a truncated or foreign file: say which
-        raise ValueError(f"{path} is not a readable PyTorch checkpoint: {e}") from e
-    if not isinstance(ckpt, dict) or CHECKPOINT_KEY not in ckpt or "state_dict" not in ckpt:
-        keys = sorted(ckpt)[:10] if isinstance(ckpt, dict) else type(ckpt).__name__
-        raise ValueError(
-            f"{path} is not an MV-MAE pretraining checkpoint (as written by "
-            "maeselect.pretrain.MAEPretrainModule): "
-            f"it has no {CHECKPOINT_KEY!r} entry; top-level keys: {keys}"
-        )
-    state = {k[len("mae.") :]: v for k, v in ckpt["state_dict"].items() if k.startswith("mae.")}
-    if not state:
-        raise ValueError(f"{path} has an {CHECKPOINT_KEY!r} entry but no 'mae.*' weights in its state_dict")
-    model = mvmae_from_config(ckpt[CHECKPOINT_KEY]["config"])
-    model.load_state_dict(state)
-    if not with_cameras:
-        return model
-    cameras = ckpt[CHECKPOINT_KEY].get("cameras")
-    if not cameras:
-        raise ValueError(f"{path} does not record the camera names of its views (trained without cameras)")
-    return model, list(cameras)

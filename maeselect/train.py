@@ -115,8 +115,8 @@ def build_cli(args: list[str] | None = None, run: bool = True) -> MAESelectCLI:
 
 def _known_errors() -> tuple[type[BaseException], ...]:
     """maeselect's own bad-input errors: each message already names the file, key or option."""
+    from maeselect.checkpoints import CheckpointError
     from maeselect.data.episodes import DatasetError, EpisodeError
-    from maeselect.policy import CheckpointError
     from maeselect.sim.base import TaskError
     from maeselect.sim.collect import CollectError
 

@@ -19,8 +19,9 @@ import pytest
 import torch
 import yaml
 
+from maeselect.checkpoints import CheckpointError, load_mvmae
 from maeselect.models.mvmae import MVMAE
-from maeselect.pretrain import MAEPretrainModule, load_mvmae, warmup_cosine
+from maeselect.pretrain import MAEPretrainModule, warmup_cosine
 from maeselect.sim.base import Renderer
 from maeselect.sim.registry import TASKS as REGISTRY
 
@@ -206,11 +207,11 @@ def test_load_mvmae_refuses_other_files(tmp_path):
         load_mvmae(tmp_path / "missing.ckpt")
     other = tmp_path / "other.ckpt"
     torch.save({"state_dict": {"w": torch.zeros(1)}, "epoch": 0}, other)
-    with pytest.raises(ValueError, match="not an MV-MAE pretraining checkpoint"):
+    with pytest.raises(CheckpointError, match="not an MV-MAE pretraining checkpoint"):
         load_mvmae(other)
     junk = tmp_path / "junk.ckpt"
     junk.write_bytes(b"not a checkpoint")
-    with pytest.raises(ValueError, match="not a readable"):
+    with pytest.raises(CheckpointError, match="not a readable"):
         load_mvmae(junk)
 
 

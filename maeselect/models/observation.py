@@ -22,6 +22,7 @@ import warnings
 import torch
 from torch import nn
 
+from maeselect.checkpoints import CHECKPOINT_KEY, load_mvmae
 from maeselect.models.encoders import ResNetEncoder
 from maeselect.models.mvmae import MVMAE
 
@@ -47,8 +48,6 @@ def _build_mvmae(
     Returns the module and the camera order it was trained with (to map our views onto its ids).
     """
     if mae_ckpt is not None:
-        from maeselect.pretrain import CHECKPOINT_KEY, load_mvmae  # the pretraining checkpoint format
-
         mae = load_mvmae(mae_ckpt)
         meta = torch.load(mae_ckpt, map_location="cpu", weights_only=False).get(CHECKPOINT_KEY, {})
         mae_cameras = meta.get("cameras") or list(cameras)

@@ -10,9 +10,10 @@ import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
 from policy_parts import TINY_MAE, make_module  # noqa: F401
 
+from maeselect.checkpoints import CheckpointError
 from maeselect.contract import Observation
 from maeselect.data import ChunkDataModule
-from maeselect.policy import CheckpointError, CheckpointPolicy
+from maeselect.policy import CheckpointPolicy
 
 SIZE = 32
 

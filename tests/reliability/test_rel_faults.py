@@ -30,7 +30,7 @@ import torch
 from rel_parts import CROP, FRAME, StepLosses, datamodule, tiny_policy_module, trainer
 
 import cli
-from maeselect.policy import CheckpointError
+from maeselect.checkpoints import CheckpointError
 from maeselect.train import OutputDirError, build_cli
 
 ROOT = Path(__file__).resolve().parents[2]
