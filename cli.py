@@ -1,12 +1,7 @@
-"""maeselect command line.
-
-    python cli.py fit --config configs/act_insertion.yaml     # Lightning CLI: fit/validate/test
-    python cli.py collect --task box_in_bin --episodes 50 --out data/box_in_bin
-    python cli.py eval --ckpt_path runs/.../last.ckpt --episodes 50 --out eval/box_in_bin
-    python cli.py table eval/*
+"""maeselect command line: collect demonstrations, train, evaluate, tabulate.
 
 Each subcommand lives in its own module; this file only dispatches, importing lazily so that
-``collect`` does not pay for importing torch and Lightning.
+``collect`` and ``--help`` do not pay for importing torch and Lightning.
 """
 
 from __future__ import annotations
@@ -17,27 +12,59 @@ import sys
 import maeselect  # noqa: F401  (sets MUJOCO_GL before anything imports mujoco)
 
 COMMANDS = {
-    "collect": "maeselect.sim.collect:main",
-    "eval": "maeselect.eval.cli:main",
-    "table": "maeselect.eval.table:main",
-    # fit / validate / test / predict go to the Lightning CLI.
-    "fit": "maeselect.train:main",
-    "validate": "maeselect.train:main",
-    "test": "maeselect.train:main",
+    # name: (entry point, what it does, one example), in the order of a run.
+    "collect": (
+        "maeselect.sim.collect:main",
+        "record demonstrations with a task's scripted expert (HDF5 episodes)",
+        "python cli.py collect --task box_in_bin --episodes 50 --out data/box_in_bin",
+    ),
+    "fit": (
+        "maeselect.train:main",
+        "train from a config: MV-MAE pretraining (configs/mae/) or a policy",
+        "python cli.py fit --config configs/box_in_bin_mae_select.yaml --config configs/cpu.yaml",
+    ),
+    "validate": (
+        "maeselect.train:main",
+        "the validation losses of a checkpoint, on the config's data",
+        "python cli.py validate --config configs/box_in_bin_mae_select.yaml --ckpt_path runs/.../last.ckpt",
+    ),
+    "eval": (
+        "maeselect.eval.cli:main",
+        "closed-loop evaluation in simulation: eval.json, views.png, videos",
+        "python cli.py eval --ckpt_path runs/.../last.ckpt --episodes 50 --out eval/box_in_bin --video",
+    ),
+    "table": (
+        "maeselect.eval.table:main",
+        "eval.json files as a Markdown table shaped like the paper's Table 1",
+        "python cli.py table eval/* --out results.md",
+    ),
 }
+
+
+def usage() -> str:
+    lines = [
+        "maeselect: active viewpoint selection (MAE-Select) for visuomotor imitation learning.",
+        "",
+        "usage: python cli.py COMMAND [options]     (python cli.py COMMAND --help lists its options)",
+        "",
+        "commands, in the order of a run:",
+    ]
+    for name, (_, what, example) in COMMANDS.items():
+        lines += [f"  {name:<9} {what}", f"  {'':<9}   {example}"]
+    lines += ["", "A whole run at a tiny size on the CPU: make demo (about 15 minutes)."]
+    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
-        print(__doc__.strip())
-        print("\ncommands: " + ", ".join(COMMANDS))
+        print(usage())
         return 0
     command = argv[0]
     if command not in COMMANDS:
         print(f"unknown command {command!r}; valid commands: {', '.join(COMMANDS)}", file=sys.stderr)
         return 2
-    module, name = COMMANDS[command].split(":")
+    module, name = COMMANDS[command][0].split(":")
     entry = getattr(importlib.import_module(module), name)
     # The Lightning CLI parses the subcommand itself; the others receive only their own arguments.
     rc = entry(argv) if module == "maeselect.train" else entry(argv[1:])

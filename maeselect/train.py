@@ -17,6 +17,7 @@ arguments, so a config names them once (under ``data``).
 
 from __future__ import annotations
 
+import argparse
 import os
 
 import maeselect  # noqa: F401  (MUJOCO_GL before mujoco)
@@ -24,6 +25,7 @@ import maeselect  # noqa: F401  (MUJOCO_GL before mujoco)
 os.environ.setdefault("WANDB_MODE", "offline")
 
 import lightning as L  # noqa: E402
+from jsonargparse import DefaultHelpFormatter  # noqa: E402
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI  # noqa: E402
 
 
@@ -97,6 +99,31 @@ def trainer_defaults() -> dict:
     }
 
 
+SUBCOMMAND_HELP = {
+    "fit": (
+        "Train from a config (Lightning CLI): MV-MAE pretraining (configs/mae/<task>.yaml) or a policy\n"
+        "(configs/<task>_<method>.yaml). Later --config files and --key=value flags override earlier\n"
+        "ones; configs/cpu.yaml (configs/mae/cpu.yaml for pretraining) shrinks a run to a CPU.\n"
+        "Checkpoints and W&B offline logs go under runs/; --ckpt_path last resumes a stopped run.",
+        "examples:\n"
+        "  python cli.py fit --config configs/mae/box_in_bin.yaml --config configs/mae/cpu.yaml\n"
+        "  python cli.py fit --config configs/box_in_bin_mae_select.yaml --config configs/cpu.yaml \\\n"
+        "      --model.init_args.mae_ckpt runs/mae/box_in_bin/last.ckpt",
+    ),
+    "validate": (
+        "Compute the validation losses of a checkpoint on the data of its config (no training).\n"
+        "Closed-loop success is measured by python cli.py eval.",
+        "example:\n"
+        "  python cli.py validate --config configs/box_in_bin_mae_select.yaml --ckpt_path runs/.../last.ckpt",
+    ),
+}
+"""Lightning subcommand: (what it does, example), shown by ``python cli.py <subcommand> --help``."""
+
+
+class _HelpFormatter(argparse.RawDescriptionHelpFormatter, DefaultHelpFormatter):
+    """jsonargparse's help with the description and examples kept as written."""
+
+
 def build_cli(args: list[str] | None = None, run: bool = True) -> MAESelectCLI:
     """The project's Lightning CLI (subclass mode, data -> model links, W&B offline default logger,
     config.yaml overwritten); ``args`` as on the command line, ``run=False`` only instantiates."""
@@ -107,6 +134,12 @@ def build_cli(args: list[str] | None = None, run: bool = True) -> MAESelectCLI:
         subclass_mode_data=True,
         trainer_defaults=trainer_defaults(),
         save_config_kwargs={"overwrite": True},
+        parser_kwargs={
+            # jsonargparse gives subcommand parsers the main parser's formatter: set it there.
+            "formatter_class": _HelpFormatter,
+            "prog": "python cli.py",
+            **{name: {"description": what, "epilog": ex} for name, (what, ex) in SUBCOMMAND_HELP.items()},
+        },
         args=args,
         run=run,
         auto_configure_optimizers=False,

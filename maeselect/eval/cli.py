@@ -32,9 +32,11 @@ EPOCH_RE = re.compile(r"epoch=(\d+)")
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python cli.py eval",
-        description=__doc__.split("\n\n")[0],
+        description="Run a policy checkpoint (or the scripted expert) in closed loop in its simulated task.\n"
+        "Writes eval.json (success rate, 95% interval, stage fractions, views used), episodes.jsonl,\n"
+        "views.png and, with --video, one mp4 per episode to --out. A rerun resumes.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog=__doc__,
+        epilog="examples:\n" + __doc__.split("\n\n")[1],
     )
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--ckpt_path", "--ckpt-path", dest="ckpt_path", help="a policy checkpoint (.ckpt)")

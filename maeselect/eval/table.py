@@ -176,7 +176,13 @@ def make_table(reports: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python cli.py table", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(
+        prog="python cli.py table",
+        description="Gather eval.json files into a Markdown table shaped like the paper's Table 1:\n"
+        "one row per method, one column per task and camera, success rate with its 95% interval.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="example:\n  python cli.py table eval/insertion_* eval/box_in_bin_* --out results.md",
+    )
     p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="eval.json files or folders holding them")
     p.add_argument("--out", default=None, help="also write the table to this Markdown file")
     args = p.parse_args(argv)

@@ -561,7 +561,15 @@ def _result(fut: cf.Future, seed: int, task_id: str) -> EpisodeResult:
 # Command line
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="cli.py collect", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(
+        prog="python cli.py collect",
+        description="Record demonstrations: run the task's scripted expert from each seed on and keep\n"
+        "the successful episodes as ACT-layout HDF5 files (episode_*.hdf5) plus meta.json in --out.\n"
+        "A rerun of the same command resumes.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="example:\n  python cli.py collect --task box_in_bin --episodes 50 --out data/box_in_bin "
+        "--workers 2",
+    )
     p.add_argument("--task", required=True, help=f"task id: {', '.join(sorted(registry.TASKS))}")
     p.add_argument("--episodes", type=int, required=True, help="successful episodes to collect")
     p.add_argument("--out", required=True, help="output folder")
