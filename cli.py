@@ -10,6 +10,7 @@ import importlib
 import sys
 
 import maeselect  # noqa: F401  (sets MUJOCO_GL before anything imports mujoco)
+from maeselect import quiet
 
 COMMANDS = {
     # name: (entry point, what it does, one example), in the order of a run.
@@ -64,6 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     if command not in COMMANDS:
         print(f"unknown command {command!r}; valid commands: {', '.join(COMMANDS)}", file=sys.stderr)
         return 2
+    quiet.install()
     module, name = COMMANDS[command][0].split(":")
     entry = getattr(importlib.import_module(module), name)
     # The Lightning CLI parses the subcommand itself; the others receive only their own arguments.

@@ -19,14 +19,20 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
+import sys
+from pathlib import Path
 
 import maeselect  # noqa: F401  (MUJOCO_GL before mujoco)
 
 os.environ.setdefault("WANDB_MODE", "offline")
 
 import lightning as L  # noqa: E402
+import yaml  # noqa: E402
 from jsonargparse import DefaultHelpFormatter  # noqa: E402
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI  # noqa: E402
+
+from maeselect import quiet  # noqa: E402
 
 
 def _network_size(image_size: int, crop_size: int | None) -> int:
@@ -48,8 +54,45 @@ class MAESelectCLI(LightningCLI):
         )
         parser.link_arguments("data.init_args.task", "model.init_args.task")
 
+    def parse_arguments(self, parser: LightningArgumentParser, args) -> None:
+        self._raw_args = list(sys.argv[1:] if args is None else args) if not isinstance(args, dict) else []
+        super().parse_arguments(parser, args)
+
+    def before_instantiate_classes(self) -> None:
+        config = self.config[self.subcommand] if self.subcommand else self.config
+        drop_unnamed_selector(config, getattr(self, "_raw_args", []))
+
+    def instantiate_trainer(self, **kwargs) -> L.Trainer:
+        trainer = super().instantiate_trainer(**kwargs)
+        quiet.quiet_wandb(trainer)
+        return trainer
+
     def before_fit(self) -> None:
         check_output_dirs(self.trainer)
+
+
+def drop_unnamed_selector(config, args: list) -> None:
+    """Drop selector options that no config file or flag gives a class to.
+
+    ``configs/cpu.yaml`` sizes the selector for MAE-Select; laid over a fixed-view baseline, whose
+    config has no selector, jsonargparse would build a ViewSelector from those options alone. So a
+    run has a selector only when a ``--config`` file or a flag names its ``class_path``.
+    """
+    if config.get("model.init_args.selector") is None:
+        return
+    for source in config.get("config") or []:
+        try:
+            text = Path(os.fspath(source)).read_text()
+        except (OSError, TypeError):
+            return  # a config given inline or unreadable here: keep what the parser built
+        selector = (((yaml.safe_load(text) or {}).get("model") or {}).get("init_args") or {}).get("selector")
+        if isinstance(selector, dict | str) and (isinstance(selector, str) or "class_path" in selector):
+            return
+    for arg in args:
+        arg = str(arg)
+        if "selector" in arg and ("class_path" in arg or re.match(r"--model\.init_args\.selector(=|$)", arg)):
+            return
+    config["model.init_args.selector"] = None
 
 
 class OutputDirError(OSError):
@@ -158,8 +201,6 @@ def _known_errors() -> tuple[type[BaseException], ...]:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the Lightning CLI; maeselect's bad-input errors print one line (MAESELECT_TRACEBACK=1: all)."""
-    import sys
-
     try:
         build_cli(None if argv is None or argv == sys.argv[1:] else argv)
     except _known_errors() as e:

@@ -265,3 +265,26 @@ def test_config_typo_names_the_key(tmp_path):
     )
     assert rc.returncode != 0 and "lamda2" in rc.stderr
 
+
+
+def _selector_width(c) -> int | None:
+    return None if c.model.selector is None else c.model.selector.sel.shape[-1]
+
+
+def test_cpu_overlay_sizes_the_selector_of_mae_select_only(tmp_path, monkeypatch):
+    """configs/cpu.yaml shrinks MAE-Select's selector; a fixed-view baseline stays without one; a
+    flag after the overlay still wins; a selector named together with fixed views is still refused."""
+    monkeypatch.chdir(tmp_path)
+    base = ["--config", str(CONFIGS / "cpu.yaml"), "--trainer.logger=false"]
+    select = cli(["--config", str(CONFIGS / "box_in_bin_mae_select.yaml"), *base])
+    dp = cli(["--config", str(CONFIGS / "box_in_bin_dp.yaml"), *base])
+    wider = cli(
+        ["--config", str(CONFIGS / "box_in_bin_mae_select.yaml"), *base,
+         "--model.init_args.selector.init_args.hidden=32"]
+    )  # fmt: skip
+    assert dp.model.selector is None and dp.model.views == ["top", "left"]
+    assert (_selector_width(select), _selector_width(wider)) == (64, 32)
+    count = lambda m: sum(p.numel() for p in m.parameters())  # noqa: E731
+    assert count(select.model.selector) < 2 * count(select.model.decoder)  # 1.9 M before the overlay did
+    with pytest.raises(ValueError, match="views must be null with a selector"):
+        cli(["--config", str(CONFIGS / "box_in_bin_mae_select.yaml"), *base, "--model.init_args.views=[top]"])
