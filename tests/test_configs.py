@@ -266,7 +266,6 @@ def test_config_typo_names_the_key(tmp_path):
     assert rc.returncode != 0 and "lamda2" in rc.stderr
 
 
-
 def _selector_width(c) -> int | None:
     return None if c.model.selector is None else c.model.selector.sel.shape[-1]
 
