@@ -24,7 +24,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from maeselect.eval import report as report_lib
-from maeselect.eval.rollout import DEFAULT_SEED, REPORT_FILE, EvalError, evaluate
+from maeselect.eval.rollout import DEFAULT_SEED, REPORT_FILE, VIDEO_SIZE, EvalError, evaluate
 
 EPOCH_RE = re.compile(r"epoch=(\d+)")
 
@@ -69,7 +69,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="cameras shown in the videos: the policy's cameras (default), 'all', or 'a,b'",
     )
-    p.add_argument("--video-size", type=int, default=None, help="side of each camera in the videos")
+    p.add_argument(
+        "--video-size",
+        type=int,
+        default=VIDEO_SIZE,
+        help=f"side of each camera in the videos ({VIDEO_SIZE} px; the policy still sees its own size)",
+    )
     p.add_argument(
         "--temporal-ensemble",
         type=float,

@@ -49,6 +49,8 @@ EPISODES_FILE = "episodes.jsonl"
 REPORT_FILE = "eval.json"
 PLOT_FILE = "views.png"
 VIDEO_DIR = "videos"
+VIDEO_SIZE = 240
+"""Side of each camera in the videos, in pixels: a size a person can watch, whatever the policy sees."""
 
 
 class EvalError(ValueError):
@@ -262,6 +264,8 @@ def run_episode(
         views: cameras forced on every query (None: the policy's own choice).
         video_cameras: record a video of these cameras (all rendered every step, apart from the
             policy's frames); None records nothing.
+        video_size: side of each camera in the video (default :data:`VIDEO_SIZE`); the policy's
+            frames keep ``policy.image_size``.
         temporal_ensemble: ACT's coefficient k: query every step and ensemble the overlapping
             chunks (see :mod:`maeselect.eval.ensemble`); None executes chunks whole.
         on_query: called with the step index before each policy query (progress display).
@@ -276,7 +280,7 @@ def run_episode(
     length = int(task.episode_len)
     ensemble = TemporalEnsemble(temporal_ensemble) if temporal_ensemble is not None else None
     frames: list[np.ndarray] | None = [] if video_cameras else None
-    video_size = video_size or size
+    video_size = int(video_size or VIDEO_SIZE)
     start_renders = task.renderer.renders
     video_renders = 0
 
@@ -463,6 +467,8 @@ def evaluate(
             "temporal_ensemble": temporal_ensemble,
             "video": vcams,
         }
+        if vcams:  # only then: evaluations without video keep the header they always had
+            header["video_size"] = int(video_size or VIDEO_SIZE)
         header = json.loads(json.dumps(header))
         out = Path(out_dir)
         _prepare_out(out)

@@ -11,6 +11,7 @@ from eval_policies import BadActionPolicy, InterruptingPolicy, RuleSelectPolicy,
 
 from maeselect.eval import EvalError, ExpertPolicy, check_compatible, check_seeds, evaluate, parse_views
 from maeselect.eval.ensemble import TemporalEnsemble
+from maeselect.eval.rollout import VIDEO_SIZE
 from maeselect.sim import registry
 
 EPISODE_FIELDS = {
@@ -122,17 +123,35 @@ def test_only_the_selected_camera_is_rendered(tiny, tmp_path):
     used = {v[0] for ep in report["episodes"] for v in ep["views"]}
     assert len(used) >= 2
 
-    # Recording video renders every camera each step for the video only; the policy's count is unchanged.
-    video = evaluate(
-        RuleSelectPolicy(tiny, chunk_size=20), tiny, range(2), tmp_path / "v", video=True, progress=False
-    )
+    # Recording video renders every camera each step for the video only, at a watchable size
+    # (VIDEO_SIZE); the policy's count and its 32 px frames are unchanged.
+    class Sizes(RuleSelectPolicy):
+        def act(self, obs):
+            self.sizes.update(img.shape for img in obs.images.values())
+            return super().act(obs)
+
+    watched = Sizes(tiny, chunk_size=20)
+    watched.sizes = set()
+    video = evaluate(watched, tiny, range(2), tmp_path / "v", video=True, progress=False)
+    assert watched.sizes == {(32, 32, 3)}
     assert strip_times(video["episodes"])[0]["views"] == strip_times(report["episodes"])[0]["views"]
     for ep in video["episodes"]:
         assert ep["renders"] == len(ep["views"])
         assert ep["video_renders"] == (ep["steps"] + 1) * 3
         frames = imageio.mimread(tmp_path / "v" / ep["video"])
         assert len(frames) == ep["steps"] + 1
-        assert frames[0].shape == (32, 3 * 32 + 2 * 2, 3)
+        assert frames[0].shape == (VIDEO_SIZE, 3 * VIDEO_SIZE + 2 * 2, 3)
+    header = lambda d: json.loads((d / "episodes.jsonl").read_text().splitlines()[0])["header"]  # noqa: E731
+    assert header(tmp_path / "v")["video_size"] == VIDEO_SIZE and "video_size" not in header(tmp_path / "a")
+    # The size is the caller's to choose, and a rerun at another size does not mix into the folder.
+    small = evaluate(
+        RuleSelectPolicy(tiny, chunk_size=20), tiny, [0], tmp_path / "s", video=True, video_size=48,
+        progress=False, plot=False,
+    )  # fmt: skip
+    assert imageio.mimread(tmp_path / "s" / small["episodes"][0]["video"])[0].shape == (48, 3 * 48 + 4, 3)
+    with pytest.raises(EvalError, match="video_size"):
+        evaluate(RuleSelectPolicy(tiny, chunk_size=20), tiny, [0, 1], tmp_path / "s", video=True,
+                 progress=False, plot=False)  # fmt: skip
 
 
 def test_fixed_two_views_render_two_frames_a_chunk(tiny, tmp_path):
