@@ -4,7 +4,8 @@
 2. pretrain the MV-MAE briefly,
 3. train MAE-Select (diffusion decoder) briefly; stage two switches on at half the epochs,
 4. evaluate 10 episodes in closed loop with active view selection,
-5. print the eval.json summary and where the pictures are.
+5. say what came out and where: the video with the chosen camera framed, views.png, the MV-MAE's
+   reconstructions, the report and the checkpoint.
 
 Every step is the command a user runs at paper scale, plus the CPU overlay and a few flags named
 below; the README ("From the demo to the paper") says what each becomes at paper scale. All files
@@ -19,6 +20,10 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a clone, installed or not
+
+from maeselect.eval.report import format_rate  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "demo_out"
@@ -38,6 +43,44 @@ def newest(pattern: str) -> Path:
     if not found:
         raise SystemExit(f"nothing matches demo_out/{pattern}")
     return found[-1]
+
+
+def shown_episode(report: dict) -> dict:
+    """The episode whose video to point at: a success when there is one (else the one that got
+    furthest), so the first video a newcomer opens shows the most."""
+    return max(report["episodes"], key=lambda e: (bool(e["success"]), e["max_reward"], -e["seed"]))
+
+
+def ending(report: dict, policy_ckpt: Path) -> list[str]:
+    """The demo's last lines: the result in one sentence, then what it made and where."""
+    rel = lambda p: p.relative_to(ROOT)  # noqa: E731
+    ep = shown_episode(report)
+    views = ", ".join(f"{cam} {n}" for cam, n in report["view_counts"]["overall"].items())
+    stages = ", ".join(f"{k} {100 * v:.0f}%" for k, v in report["stage_fractions"].items())
+    recon = sorted(
+        OUT.glob("runs/maeselect/*/images/reconstruction_epoch*.png"), key=lambda p: p.stat().st_mtime
+    )
+    lines = [
+        "",
+        f"MAE-Select on {report['task']}: {report['successes']}/{report['n_episodes']} episodes solved "
+        f"({format_rate(report)} with its 95% interval); stages reached: {stages}.",
+        f"The selector chose, chunk by chunk: {views}.",
+        "A policy trained for minutes on a CPU rarely finishes the task; the paper's sizes are in "
+        "the configs (docs/training-and-configs.md).",
+        "",
+        "what the demo made:",
+        f"  video, chosen camera framed in orange:  {rel(OUT / 'eval' / ep['video'])}"
+        + (" (solved)" if ep["success"] else ""),
+        f"    (one per episode in {rel(OUT / 'eval' / 'videos')}/)",
+        f"  chosen camera over time, all episodes:  {rel(OUT / 'eval' / 'views.png')}",
+    ]
+    if recon:
+        lines.append(f"  MV-MAE reconstructions:                 {rel(recon[-1])}")
+    lines += [
+        f"  evaluation report:                      {rel(OUT / 'eval' / 'eval.json')}",
+        f"  policy checkpoint:                      {rel(policy_ckpt)}",
+    ]
+    return lines
 
 
 def main() -> int:
@@ -92,26 +135,9 @@ def main() -> int:
         ["eval", "--ckpt_path", str(policy_ckpt), "--episodes", "10", "--out", "eval", "--video"],
     )
     report = json.loads((OUT / "eval" / "eval.json").read_text())
-    print("\n=== summary (demo_out/eval/eval.json)")
-    for key in (
-        "task",
-        "method",
-        "n_episodes",
-        "successes",
-        "success_rate",
-        "ci95",
-        "stage_fractions",
-        "view_counts",
-    ):
-        value = report.get(key)
-        if key == "view_counts" and isinstance(value, dict):
-            value = value.get("overall")
-        print(f"{key:>16}: {value}")
-    print("\npictures:")
-    for p in sorted((OUT / "eval").rglob("*")) + sorted((OUT / "runs").rglob("*.png"))[-3:]:
-        if p.suffix in (".png", ".mp4"):
-            print("  ", p.relative_to(ROOT))
     print(f"\nthe demo took {(time.time() - t0) / 60:.1f} min")
+    for line in ending(report, policy_ckpt):
+        print(line)
     return 0
 
 
