@@ -175,7 +175,7 @@ def make_table(reports: list[dict]) -> str:
     return "\n".join(lines) + "\n\n" + notes + "\n"
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python cli.py table",
         description="Gather eval.json files into a Markdown table shaped like the paper's Table 1:\n"
@@ -185,7 +185,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="eval.json files or folders holding them")
     p.add_argument("--out", default=None, help="also write the table to this Markdown file")
-    args = p.parse_args(argv)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     try:
         text = make_table(load(args.runs))
     except TableError as e:
