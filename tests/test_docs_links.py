@@ -18,7 +18,8 @@ REPO_DIRS = ("configs/", "scripts/", "bench/", "maeselect/", "tests/", "docs/")
 
 LINK = re.compile(r"(?<!!)\[[^\]]*\]\(([^)\s]+)\)|!\[[^\]]*\]\(([^)\s]+)\)")
 COMMAND = re.compile(r"python cli\.py ([^`\n#|]*)")
-PATH = re.compile(r"(?<![\w./-])((?:%s)[\w./<>*-]*\w)" % "|".join(re.escape(d) for d in REPO_DIRS))
+DIRS = "|".join(re.escape(d) for d in REPO_DIRS)
+PATH = re.compile(rf"(?<![\w./-])((?:{DIRS})[\w./<>*-]*\w)")
 
 
 def ids(path: Path) -> str:
@@ -78,7 +79,8 @@ def test_quoted_commands_exist_and_parse(page):
     for args in _commands(page):
         if not args or args[0] == "...":  # "python cli.py ..." stands for any command
             continue
-        assert args[0] in cli.COMMANDS, f"{ids(page)} quotes 'python cli.py {args[0]}'; valid: {list(cli.COMMANDS)}"
+        valid = list(cli.COMMANDS)
+        assert args[0] in valid, f"{ids(page)} quotes 'python cli.py {args[0]}'; valid: {valid}"
         # A bare "python cli.py eval" in a sentence names the command; a longer one must parse.
         if args[0] in parsers and len(args) > 1 and "..." not in args:
             try:
