@@ -8,7 +8,8 @@
    reconstructions, the report and the checkpoint.
 
 Every step is the command a user runs at paper scale, plus the CPU overlay and a few flags named
-below; the README ("From the demo to the paper") says what each becomes at paper scale. All files
+below; docs/training-and-configs.md ("From the demo to the paper") says what each becomes at paper
+scale. All files
 go under demo_out/ (the commands run there, so the configs' relative paths land there too).
 """
 
