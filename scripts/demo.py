@@ -9,8 +9,8 @@
 
 Every step is the command a user runs at paper scale, plus the CPU overlay and a few flags named
 below; docs/training-and-configs.md ("From the demo to the paper") says what each becomes at paper
-scale. All files
-go under demo_out/ (the commands run there, so the configs' relative paths land there too).
+scale. All files go under demo_out/ (the commands run there, so the configs' relative paths land
+there too).
 """
 
 from __future__ import annotations
