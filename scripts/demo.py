@@ -113,6 +113,7 @@ def main() -> int:
             str(configs / "mae" / f"{TASK}.yaml"),
             "--config",
             str(configs / "mae" / "cpu.yaml"),
+            f"--data.init_args.episodes={EPISODES}",  # all it collected (the overlay's default is 6)
             "--trainer.max_epochs=12",
         ],
     )
@@ -126,6 +127,7 @@ def main() -> int:
             "--config",
             str(configs / "cpu.yaml"),
             f"--model.init_args.mae_ckpt={mae_ckpt}",
+            f"--data.init_args.episodes={EPISODES}",
             "--trainer.max_epochs=12",
             "--trainer.limit_train_batches=20",
         ],
