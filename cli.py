@@ -52,7 +52,7 @@ def usage() -> str:
     ]
     for name, (_, what, example) in COMMANDS.items():
         lines += [f"  {name:<9} {what}", f"  {'':<9}   {example}"]
-    lines += ["", "A whole run at a tiny size on the CPU: make demo (about 15 minutes)."]
+    lines += ["", "A whole run at a tiny size on the CPU: make demo (about 10 minutes)."]
     return "\n".join(lines)
 
 

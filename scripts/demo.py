@@ -1,4 +1,4 @@
-"""`make demo`: the whole MAE-Select pipeline at a tiny size on the CPU, in about 10-15 minutes.
+"""`make demo`: the whole MAE-Select pipeline at a tiny size on the CPU, in about 10 minutes.
 
 1. collect a small dataset with the scripted expert,
 2. pretrain the MV-MAE briefly,

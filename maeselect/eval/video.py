@@ -7,6 +7,7 @@ one a camera) and written as H.264 mp4 through imageio's ffmpeg plugin, atomical
 
 from __future__ import annotations
 
+import functools
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -46,12 +47,19 @@ def compose(shots: dict[str, np.ndarray], cameras: Sequence[str], selected: Sequ
     return np.concatenate(panels, axis=1)
 
 
+@functools.cache
+def _font(size: int):
+    from PIL import ImageFont
+
+    return ImageFont.load_default(size=size)
+
+
 def _label(img: np.ndarray, text: str, bright: bool) -> np.ndarray:
     """``img`` with ``text`` in its top-left corner, on a dark box so it reads on any scene."""
-    from PIL import Image, ImageDraw, ImageFont
+    from PIL import Image, ImageDraw
 
     h = img.shape[0]
-    font = ImageFont.load_default(size=max(10, h // 14))
+    font = _font(max(10, h // 14))
     pil = Image.fromarray(img)
     draw = ImageDraw.Draw(pil)
     pad = max(2, h // 48)
