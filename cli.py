@@ -39,6 +39,11 @@ COMMANDS = {
         "eval.json files as a Markdown table shaped like the paper's Table 1",
         "python cli.py table eval/* --out results.md",
     ),
+    "export": (
+        "maeselect.data.lerobot_export:main",
+        "write demonstrations as a LeRobot v3.0 dataset (parquet + mp4)",
+        "python cli.py export --format lerobot --data data/box_in_bin --out exports/box_in_bin",
+    ),
 }
 
 

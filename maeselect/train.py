@@ -12,7 +12,9 @@ Defaults every run gets unless its config says otherwise:
   never trip over an existing ``config.yaml``.
 
 The data module's camera set, chunk size, image sizes and task are linked into the model's
-arguments, so a config names them once (under ``data``).
+arguments, so a config names them once (under ``data``). What a config leaves unset is read from
+the data before the classes are built (:func:`infer_from_data`): the cameras (``data.cameras:
+null``) and the model's ``state_dim`` and ``action_dim`` (when no config or flag names them).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ os.environ.setdefault("WANDB_MODE", "offline")
 
 import lightning as L  # noqa: E402
 import yaml  # noqa: E402
-from jsonargparse import DefaultHelpFormatter  # noqa: E402
+from jsonargparse import DefaultHelpFormatter, Namespace  # noqa: E402
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI  # noqa: E402
 
 from maeselect import quiet  # noqa: E402
@@ -57,10 +59,12 @@ class MAESelectCLI(LightningCLI):
     def parse_arguments(self, parser: LightningArgumentParser, args) -> None:
         self._raw_args = list(sys.argv[1:] if args is None else args) if not isinstance(args, dict) else []
         super().parse_arguments(parser, args)
+        self._explicit = explicit_options(parser, args)
 
     def before_instantiate_classes(self) -> None:
         config = self.config[self.subcommand] if self.subcommand else self.config
         drop_unnamed_selector(config, getattr(self, "_raw_args", []))
+        infer_from_data(config, self._explicit)
 
     def instantiate_trainer(self, **kwargs) -> L.Trainer:
         trainer = super().instantiate_trainer(**kwargs)
@@ -93,6 +97,68 @@ def drop_unnamed_selector(config, args: list) -> None:
         if "selector" in arg and ("class_path" in arg or re.match(r"--model\.init_args\.selector(=|$)", arg)):
             return
     config["model.init_args.selector"] = None
+
+
+def explicit_options(parser: LightningArgumentParser, args) -> set[str] | None:
+    """The dotted keys the configs and the command line set (defaults left out), or None if unknown."""
+    if isinstance(args, dict | Namespace):
+        return None
+    try:
+        ns = parser.parse_args(args, defaults=False)
+    except BaseException:  # jsonargparse exits on what it cannot parse without defaults: infer nothing
+        return None
+    sub = ns.get("subcommand")
+    ns = ns.get(sub) if sub else ns
+    return set(ns.as_flat().__dict__) if ns is not None else None
+
+
+def infer_from_data(config: Namespace, explicit: set[str] | None) -> None:
+    """Fill what the config leaves unset from the data: ``data.cameras`` (null: every camera of the data)
+    and the model's ``state_dim`` / ``action_dim`` (not named by any config or flag), with one log line.
+
+    A value the config does set is kept: the model then refuses data that disagrees (with a clear
+    error in its ``setup``), as it refuses an MV-MAE checkpoint of other cameras.
+    """
+    import inspect
+    import logging
+
+    from maeselect.data.datamodule import ChunkDataModule
+    from maeselect.data.reader import detect_format
+
+    data, model = config.get("data"), config.get("model")
+    if data is None or model is None or not data.get("class_path") or not model.get("class_path"):
+        return
+    try:
+        if not issubclass(_import(data.class_path), ChunkDataModule):
+            return
+        params = inspect.signature(_import(model.class_path)).parameters
+    except (ImportError, AttributeError, TypeError, ValueError):
+        return
+    init = data.init_args
+    dims = [k for k in ("state_dim", "action_dim")
+            if k in params and explicit is not None and f"model.init_args.{k}" not in explicit]
+    if (init.get("cameras") is not None and not dims) or detect_format(init.data_dir) is None:
+        return  # nothing to infer, or no data yet (prepare_data generates it from the task)
+    found = ChunkDataModule(**init.as_dict()).inferred()
+    said = [f"format {found['format']}"]
+    if init.get("cameras") is None:
+        init.cameras = found["cameras"]
+        said.append(f"cameras {found['cameras']}")
+        if "cameras" in params:
+            model.init_args.cameras = found["cameras"]
+    for key in dims:
+        model.init_args[key] = found[key]
+        said.append(f"{key} {found[key]}")
+    if init.get("episodes") is None:
+        said.append(f"episodes {found['episodes']}")
+    logging.getLogger(__name__).info("inferred from %s: %s", init.data_dir, ", ".join(said))
+
+
+def _import(class_path: str):
+    import importlib
+
+    module, _, name = class_path.rpartition(".")
+    return getattr(importlib.import_module(module), name)
 
 
 class OutputDirError(OSError):

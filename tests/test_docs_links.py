@@ -94,7 +94,7 @@ def test_quoted_repository_paths_exist(page):
     missing = []
     for path in sorted(set(PATH.findall(page.read_text()))):
         path = path.rstrip(".")
-        if path.startswith("bench/results/"):  # what the benchmarks write, some only on a GPU
+        if path.startswith("bench/results/") or "/." in path:  # what benchmarks and scripts build
             continue
         if "<" in path or "*" in path:  # a pattern such as configs/<task>_dp.yaml: something must match
             if not list(ROOT.glob(re.sub(r"<[^>]*>|\*+", "*", path))):
