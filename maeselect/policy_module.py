@@ -53,6 +53,7 @@ import torch
 from torch import nn
 from torchmetrics import MeanMetric
 
+from maeselect.checkpoints import CheckpointError
 from maeselect.contract import ChunkBatch
 from maeselect.models.decoders.base import ActionDecoder
 from maeselect.models.ema import EMA
@@ -298,8 +299,6 @@ class PolicyModule(L.LightningModule):
         }
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
-        from maeselect.policy import CheckpointError
-
         where = getattr(self._trainer, "ckpt_path", None) if self._trainer is not None else None
         where = f"checkpoint {where}" if where else "the checkpoint"
         saved = checkpoint.get("maeselect", {}).get("spec")
@@ -329,8 +328,6 @@ class PolicyModule(L.LightningModule):
         Without a pretraining file (``mae_ckpt: null``, as a policy is rebuilt from its checkpoint)
         the checkpoint's saved order is the truth and is loaded with the weights.
         """
-        from maeselect.policy import CheckpointError
-
         mine = getattr(self.observation, "mae_ids", None)
         if mine is None:
             return

@@ -19,15 +19,22 @@ null``) and the model's ``state_dim`` and ``action_dim`` (when no config or flag
 
 from __future__ import annotations
 
+import argparse
 import os
+import re
+import sys
+from pathlib import Path
 
 import maeselect  # noqa: F401  (MUJOCO_GL before mujoco)
 
 os.environ.setdefault("WANDB_MODE", "offline")
 
 import lightning as L  # noqa: E402
-from jsonargparse import Namespace  # noqa: E402
+import yaml  # noqa: E402
+from jsonargparse import DefaultHelpFormatter, Namespace  # noqa: E402
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI  # noqa: E402
+
+from maeselect import quiet  # noqa: E402
 
 
 def _network_size(image_size: int, crop_size: int | None) -> int:
@@ -50,14 +57,46 @@ class MAESelectCLI(LightningCLI):
         parser.link_arguments("data.init_args.task", "model.init_args.task")
 
     def parse_arguments(self, parser: LightningArgumentParser, args) -> None:
+        self._raw_args = list(sys.argv[1:] if args is None else args) if not isinstance(args, dict) else []
         super().parse_arguments(parser, args)
         self._explicit = explicit_options(parser, args)
 
     def before_instantiate_classes(self) -> None:
-        infer_from_data(self.config[self.subcommand] if self.subcommand else self.config, self._explicit)
+        config = self.config[self.subcommand] if self.subcommand else self.config
+        drop_unnamed_selector(config, getattr(self, "_raw_args", []))
+        infer_from_data(config, self._explicit)
+
+    def instantiate_trainer(self, **kwargs) -> L.Trainer:
+        trainer = super().instantiate_trainer(**kwargs)
+        quiet.quiet_wandb(trainer)
+        return trainer
 
     def before_fit(self) -> None:
         check_output_dirs(self.trainer)
+
+
+def drop_unnamed_selector(config, args: list) -> None:
+    """Drop selector options that no config file or flag gives a class to.
+
+    ``configs/cpu.yaml`` sizes the selector for MAE-Select; laid over a fixed-view baseline, whose
+    config has no selector, jsonargparse would build a ViewSelector from those options alone. So a
+    run has a selector only when a ``--config`` file or a flag names its ``class_path``.
+    """
+    if config.get("model.init_args.selector") is None:
+        return
+    for source in config.get("config") or []:
+        try:
+            text = Path(os.fspath(source)).read_text()
+        except (OSError, TypeError):
+            return  # a config given inline or unreadable here: keep what the parser built
+        selector = (((yaml.safe_load(text) or {}).get("model") or {}).get("init_args") or {}).get("selector")
+        if isinstance(selector, dict | str) and (isinstance(selector, str) or "class_path" in selector):
+            return
+    for arg in args:
+        arg = str(arg)
+        if "selector" in arg and ("class_path" in arg or re.match(r"--model\.init_args\.selector(=|$)", arg)):
+            return
+    config["model.init_args.selector"] = None
 
 
 def explicit_options(parser: LightningArgumentParser, args) -> set[str] | None:
@@ -169,6 +208,31 @@ def trainer_defaults() -> dict:
     }
 
 
+SUBCOMMAND_HELP = {
+    "fit": (
+        "Train from a config (Lightning CLI): MV-MAE pretraining (configs/mae/<task>.yaml) or a policy\n"
+        "(configs/<task>_<method>.yaml). Later --config files and --key=value flags override earlier\n"
+        "ones; configs/cpu.yaml (configs/mae/cpu.yaml for pretraining) shrinks a run to a CPU.\n"
+        "Checkpoints and W&B offline logs go under runs/; --ckpt_path last resumes a stopped run.",
+        "examples:\n"
+        "  python cli.py fit --config configs/mae/box_in_bin.yaml --config configs/mae/cpu.yaml\n"
+        "  python cli.py fit --config configs/box_in_bin_mae_select.yaml --config configs/cpu.yaml \\\n"
+        "      --model.init_args.mae_ckpt runs/mae/box_in_bin/last.ckpt",
+    ),
+    "validate": (
+        "Compute the validation losses of a checkpoint on the data of its config (no training).\n"
+        "Closed-loop success is measured by python cli.py eval.",
+        "example:\n"
+        "  python cli.py validate --config configs/box_in_bin_mae_select.yaml --ckpt_path runs/.../last.ckpt",
+    ),
+}
+"""Lightning subcommand: (what it does, example), shown by ``python cli.py <subcommand> --help``."""
+
+
+class _HelpFormatter(argparse.RawDescriptionHelpFormatter, DefaultHelpFormatter):
+    """jsonargparse's help with the description and examples kept as written."""
+
+
 def build_cli(args: list[str] | None = None, run: bool = True) -> MAESelectCLI:
     """The project's Lightning CLI (subclass mode, data -> model links, W&B offline default logger,
     config.yaml overwritten); ``args`` as on the command line, ``run=False`` only instantiates."""
@@ -179,6 +243,12 @@ def build_cli(args: list[str] | None = None, run: bool = True) -> MAESelectCLI:
         subclass_mode_data=True,
         trainer_defaults=trainer_defaults(),
         save_config_kwargs={"overwrite": True},
+        parser_kwargs={
+            # jsonargparse gives subcommand parsers the main parser's formatter: set it there.
+            "formatter_class": _HelpFormatter,
+            "prog": "python cli.py",
+            **{name: {"description": what, "epilog": ex} for name, (what, ex) in SUBCOMMAND_HELP.items()},
+        },
         args=args,
         run=run,
         auto_configure_optimizers=False,
@@ -187,8 +257,8 @@ def build_cli(args: list[str] | None = None, run: bool = True) -> MAESelectCLI:
 
 def _known_errors() -> tuple[type[BaseException], ...]:
     """maeselect's own bad-input errors: each message already names the file, key or option."""
+    from maeselect.checkpoints import CheckpointError
     from maeselect.data.episodes import DatasetError, EpisodeError
-    from maeselect.policy import CheckpointError
     from maeselect.sim.base import TaskError
     from maeselect.sim.collect import CollectError
 
@@ -197,8 +267,6 @@ def _known_errors() -> tuple[type[BaseException], ...]:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the Lightning CLI; maeselect's bad-input errors print one line (MAESELECT_TRACEBACK=1: all)."""
-    import sys
-
     try:
         build_cli(None if argv is None or argv == sys.argv[1:] else argv)
     except _known_errors() as e:

@@ -24,7 +24,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from maeselect.eval import report as report_lib
-from maeselect.eval.rollout import DEFAULT_SEED, REPORT_FILE, EvalError, evaluate
+from maeselect.eval.rollout import DEFAULT_SEED, REPORT_FILE, VIDEO_SIZE, EvalError, evaluate
 
 EPOCH_RE = re.compile(r"epoch=(\d+)")
 
@@ -32,9 +32,11 @@ EPOCH_RE = re.compile(r"epoch=(\d+)")
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python cli.py eval",
-        description=__doc__.split("\n\n")[0],
+        description="Run a policy checkpoint (or the scripted expert) in closed loop in its simulated task.\n"
+        "Writes eval.json (success rate, 95% interval, stage fractions, views used), episodes.jsonl,\n"
+        "views.png and, with --video, one mp4 per episode to --out. A rerun resumes.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog=__doc__,
+        epilog="examples:\n" + __doc__.split("\n\n")[1],
     )
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--ckpt_path", "--ckpt-path", dest="ckpt_path", help="a policy checkpoint (.ckpt)")
@@ -67,7 +69,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="cameras shown in the videos: the policy's cameras (default), 'all', or 'a,b'",
     )
-    p.add_argument("--video-size", type=int, default=None, help="side of each camera in the videos")
+    p.add_argument(
+        "--video-size",
+        type=int,
+        default=VIDEO_SIZE,
+        help=f"side of each camera in the videos ({VIDEO_SIZE} px; the policy still sees its own size)",
+    )
     p.add_argument(
         "--temporal-ensemble",
         type=float,

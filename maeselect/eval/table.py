@@ -175,11 +175,21 @@ def make_table(reports: list[dict]) -> str:
     return "\n".join(lines) + "\n\n" + notes + "\n"
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python cli.py table", description=__doc__.split("\n\n")[0])
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python cli.py table",
+        description="Gather eval.json files into a Markdown table shaped like the paper's Table 1:\n"
+        "one row per method, one column per task and camera, success rate with its 95% interval.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="example:\n  python cli.py table eval/insertion_* eval/box_in_bin_* --out results.md",
+    )
     p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="eval.json files or folders holding them")
     p.add_argument("--out", default=None, help="also write the table to this Markdown file")
-    args = p.parse_args(argv)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     try:
         text = make_table(load(args.runs))
     except TableError as e:

@@ -157,7 +157,7 @@ def _pretraining_file(path, mae, cameras):
 
 
 def test_camera_order_is_kept_in_checkpoints_and_checked(tmp_path):
-    from maeselect.policy import CheckpointError
+    from maeselect.checkpoints import CheckpointError
 
     mae = make_module(mvmae=TINY_MAE).observation.mae
     swapped = _pretraining_file(tmp_path / "lt.ckpt", mae, ["left", "top"])
