@@ -13,22 +13,13 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "bench"))
+sys.path.insert(0, str(ROOT / "tests" / "policy"))
 
 import view_oracle  # noqa: E402
 import view_schedule  # noqa: E402
+from policy_parts import TINY_MAE  # noqa: E402
 
 SIZE = 32
-TINY_MAE = dict(
-    patch_size=8,
-    embed_dim=32,
-    depth=1,
-    num_heads=2,
-    decoder_embed_dim=32,
-    decoder_depth=1,
-    decoder_num_heads=2,
-    mask_ratio=0.75,
-    masked_views=1,
-)
 
 
 @pytest.fixture(scope="module")
