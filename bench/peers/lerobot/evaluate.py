@@ -8,8 +8,10 @@ seeds, chunk execution and eval.json (success with its Wilson interval, reward-s
 Inference goes through LeRobot's own path, as ``lerobot-eval`` does: the saved preprocessor
 (batching, normalisation with the training statistics), ``policy.select_action`` and the saved
 postprocessor (unnormalisation). A chunk is ``n_action_steps`` calls of ``select_action`` on the
-chunk's first observation; LeRobot reads the observation only when its action queue is empty, so
-these are the actions its own rollout would execute (with one observation step, as here).
+chunk's first observation, after ``policy.reset()``: LeRobot predicts a chunk when its action queue
+is empty and reads the observation only then, so these are the actions its own rollout executes.
+Only policies with one observation step are taken (ACT always; our Diffusion Policy row), since a
+maeselect observation is one frame a chunk.
 
 Run with the peer venv (``make peers``):
 
@@ -51,12 +53,13 @@ class LeRobotPolicy:
         checkpoint: a ``pretrained_model`` folder written by ``lerobot-train`` (config.json,
             model.safetensors, policy_preprocessor.json, policy_postprocessor.json).
         task: the task it was trained on (checked against the evaluated task).
-        train_seeds: the seeds of its demonstrations (the evaluation refuses overlapping seeds).
+        train_seeds: the seeds of its demonstrations (the evaluation refuses overlapping seeds);
+            None: unknown (the evaluation warns that it cannot check).
     """
 
     selecting = False
 
-    def __init__(self, checkpoint: str | Path, task: str | None = None, train_seeds=()):
+    def __init__(self, checkpoint: str | Path, task: str | None = None, train_seeds=None):
         from lerobot.configs.policies import PreTrainedConfig
         from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
@@ -67,6 +70,11 @@ class LeRobotPolicy:
                 f"(OUT/checkpoints/<step>/pretrained_model)"
             )
         cfg = PreTrainedConfig.from_pretrained(path)
+        if int(getattr(cfg, "n_obs_steps", 1)) != 1:
+            raise SystemExit(
+                f"--checkpoint {path}: n_obs_steps = {cfg.n_obs_steps}; the adapter gives a policy one "
+                f"observation a chunk, so it takes policies trained with --policy.n_obs_steps=1 only"
+            )
         cfg.device = "cpu"
         self.config = cfg
         self.policy = get_policy_class(cfg.type).from_pretrained(path, config=cfg)
@@ -87,8 +95,8 @@ class LeRobotPolicy:
         self.method = f"lerobot_{cfg.type}"
         self.checkpoint = str(path)
         self.task = task
-        self.train_seeds = tuple(int(s) for s in train_seeds)
-        self.cameras = [k[len(IMAGE_PREFIX):] for k in images]
+        self.train_seeds = None if train_seeds is None else tuple(int(s) for s in train_seeds)
+        self.cameras = [k[len(IMAGE_PREFIX) :] for k in images]
         self.views = list(self.cameras)
         self.image_size = int(next(iter(sizes))[0])
         self.chunk_size = int(cfg.n_action_steps)
@@ -97,7 +105,6 @@ class LeRobotPolicy:
         self.action_dim = int(cfg.output_features["action"].shape[0])
 
     def reset(self, seed: int) -> list[str]:
-        # LeRobot's policies keep action and observation queues: empty them for the new episode.
         self.policy.reset()
         torch.manual_seed(int(seed))  # Diffusion Policy's sampling noise: reproducible per seed
         return list(self.views)
@@ -119,14 +126,17 @@ class LeRobotPolicy:
     @torch.no_grad()
     def act(self, obs: Observation) -> PolicyOutput:
         batch = self._batch(obs)
+        # An empty queue makes the first select_action predict the chunk from this observation; the
+        # next n_action_steps - 1 calls pop the rest of it.
+        self.policy.reset()
         actions = [self.post(self.policy.select_action(dict(batch)))[0] for _ in range(self.chunk_size)]
         return PolicyOutput(actions=torch.stack(actions).double().numpy(), next_views=list(self.views))
 
 
-def train_seeds_of(data: str | Path | None) -> list[int]:
-    """The seeds in ``data/meta.json`` (written by ``cli.py collect``); [] without ``data``."""
+def train_seeds_of(data: str | Path | None) -> list[int] | None:
+    """The seeds in ``data/meta.json`` (written by ``cli.py collect``); None (unknown) without ``data``."""
     if data is None:
-        return []
+        return None
     meta = Path(data) / "meta.json"
     try:
         return [int(s) for s in json.loads(meta.read_text())["seeds"]]
@@ -148,14 +158,19 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     torch.set_num_threads(a.threads)
-    from maeselect.eval.rollout import evaluate
+    from maeselect.eval.rollout import EvalError, evaluate
 
     policy = LeRobotPolicy(a.checkpoint, task=a.task, train_seeds=train_seeds_of(a.data))
     seeds = range(a.seed, a.seed + a.episodes)
-    # plot=False: views.png needs matplotlib, which the peer venv lacks (and a fixed view says nothing)
-    report = evaluate(policy, a.task, seeds, a.out, progress=not a.no_progress, plot=False)
-    print(f"{policy.method} on {a.task}: {report['successes']}/{report['n_episodes']} "
-          f"ci95 {report['ci95']} stages {report['stage_fractions']}")
+    try:
+        # plot=False: views.png needs matplotlib, which the peer venv lacks (and one fixed view says nothing)
+        report = evaluate(policy, a.task, seeds, a.out, progress=not a.no_progress, plot=False)
+    except EvalError as e:
+        raise SystemExit(f"error: {e}") from e
+    print(
+        f"{policy.method} on {a.task}: {report['successes']}/{report['n_episodes']} "
+        f"ci95 {report['ci95']} stages {report['stage_fractions']}"
+    )
     return report
 
 
