@@ -40,7 +40,9 @@ from evaluate import LeRobotPolicy, train_seeds_of  # noqa: E402
 BATCH = 32
 BUDGET_STEPS = 3380  # our phone_on_base rows: 10 epochs x 338 batches of 32 (45 training episodes)
 ROWS = {"act": ("LeRobot ACT", "act_{view}"), "dp": ("LeRobot Diffusion Policy", "dp_{view}")}
-LOG_LINE = re.compile(r"step:(\d+)\S* smpl:\S+ .*?updt_s:([0-9.]+) data_s:([0-9.]+)")
+# "step:1K smpl:32K ... updt_s:1.296 data_s:0.405": lerobot-train abbreviates counts (K, M)
+LOG_LINE = re.compile(r"step:([0-9.]+)([KM]?) smpl:\S+ .*?updt_s:([0-9.]+) data_s:([0-9.]+)")
+SCALE = {"": 1, "K": 1_000, "M": 1_000_000}
 
 
 def training_speed(log: Path) -> dict:
@@ -49,7 +51,8 @@ def training_speed(log: Path) -> dict:
     Returns ``samples_per_s`` (over all logged steps: batch / mean seconds a step), the median of
     the windows, the seconds a step split into the update and the data loading, and the last step.
     """
-    windows = [(int(s), float(u), float(d)) for s, u, d in LOG_LINE.findall(log.read_text(errors="replace"))]
+    text = log.read_text(errors="replace")
+    windows = [(round(float(s) * SCALE[k]), float(u), float(d)) for s, k, u, d in LOG_LINE.findall(text)]
     if not windows:
         return {}
     per_step = [u + d for _, u, d in windows]

@@ -30,6 +30,10 @@ train="$here/.venv/bin/lerobot-train"
 if [ -d "$out/checkpoints/last" ]; then
   exec "$train" --config_path="$out/checkpoints/last/pretrained_model/train_config.json" --resume=true
 fi
+if [ -e "$out" ]; then
+  echo "$out exists but holds no checkpoint to resume (checkpoints/last); remove it or choose another OUT_DIR" >&2
+  exit 2
+fi
 common=(--dataset.repo_id="maeselect/$(basename "$export_dir")" --dataset.root="$export_dir"
         --dataset.image_transforms.enable=false
         --policy.device=cpu --policy.push_to_hub=false --policy.pretrained_backbone_weights=null
