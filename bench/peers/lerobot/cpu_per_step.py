@@ -45,14 +45,17 @@ def watch(pid: int, log: Path, steps: int, poll_s: float = 2.0, timeout_s: float
     """
     t_end = time.monotonic() + timeout_s
     marks: list[tuple[int, float, float]] = []
-    seen = None
+    seen, first = None, True
     while time.monotonic() < t_end:
         try:
             cpu = cpu_seconds(pid)
         except (FileNotFoundError, ProcessLookupError):
             break
         step = last_step(log) if log.exists() else None
-        if step is not None and step != seen:
+        if first:
+            # the step running when the watch starts began earlier: time from the next boundary on
+            seen, first = step, False
+        elif step is not None and step != seen:
             seen = step
             if step >= WARMUP:
                 marks.append((step, cpu, time.monotonic()))
