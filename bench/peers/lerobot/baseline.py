@@ -121,6 +121,14 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--episodes", type=int, default=50)
     p.add_argument("--seed", type=int, default=100000)
     p.add_argument("--results", default=None, help="default bench/results/lerobot_peer_<task>.json")
+    p.add_argument(
+        "--speed",
+        nargs="*",
+        default=[],
+        help="JSON files of cpu_per_step.py (lerobot_act, lerobot_dp) and ours_speed.py to merge "
+        "into the results under 'speed'",
+    )
+    p.add_argument("--speed-only", action="store_true", help="merge --speed and our rows; train nothing")
     a = p.parse_args(argv)
     work = Path(a.work)
     results = Path(a.results) if a.results else ROOT / "bench" / "results" / f"lerobot_peer_{a.task}.json"
@@ -137,6 +145,17 @@ def main(argv: list[str] | None = None) -> None:
         }
     )
     doc.setdefault("rows", {})
+    for f in a.speed:
+        got = json.loads(Path(f).read_text())
+        for section, prefix in (("cpu_per_step", ""), ("ours_speed", "ours_")):
+            for key, r in got.get(section, {}).items():
+                runs = doc.setdefault("speed", {}).setdefault(prefix + key, [])
+                same = (str(f), r.get("finished"))
+                runs[:] = [x for x in runs if (x.get("source"), x.get("finished")) != same]
+                runs.append({**r, "source": str(f)})
+    if a.speed_only:
+        atomic_json(results, doc)
+        return
     for row in [r.strip() for r in a.rows.split(",") if r.strip()]:
         if row not in ROWS:
             raise SystemExit(f"--rows: unknown row {row!r}; choose from {sorted(ROWS)}")
