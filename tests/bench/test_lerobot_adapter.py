@@ -25,10 +25,17 @@ ENV = {
 }
 
 
-def _run(*args: str) -> subprocess.CompletedProcess:
+def _run(*args: str, check: bool = True) -> subprocess.CompletedProcess:
     run = subprocess.run(list(args), capture_output=True, text=True, timeout=900, env=ENV, cwd=ROOT)
-    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    if check:
+        assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     return run
+
+
+def _evaluate(ckpt: Path, work: Path, out: Path, *extra: str, check: bool = True):
+    return _run(str(PEER_PY), str(PEER / "evaluate.py"), "--checkpoint", str(ckpt), "--task", "phone_on_base",
+                "--data", str(work / "data"), "--out", str(out), "--episodes", "1", "--no-progress", *extra,
+                check=check)
 
 
 @pytest.fixture(scope="module")
@@ -40,16 +47,8 @@ def act_checkpoint(tmp_path_factory):
 
     work = tmp_path_factory.mktemp("peer")
     # 72 px: the frame size of our CPU rows (the Diffusion row centre-crops 64 of it)
-    collect(
-        "phone_on_base",
-        work / "data",
-        episodes=2,
-        cameras=["front", "wrist"],
-        image_size=72,
-        seed=0,
-        workers=1,
-        progress=False,
-    )
+    collect("phone_on_base", work / "data", episodes=2, cameras=["front", "wrist"], image_size=72, seed=0,
+            workers=1, progress=False)
     export = export_lerobot(work / "data", work / "export", cameras=["front"], progress=False)
     _run("bash", str(PEER / "train.sh"), "act", str(export), str(work / "run"), "2")
     return work, work / "run" / "checkpoints" / "000002" / "pretrained_model"
@@ -58,21 +57,7 @@ def act_checkpoint(tmp_path_factory):
 def test_a_lerobot_act_checkpoint_evaluates_in_our_simulator(act_checkpoint, tmp_path):
     work, ckpt = act_checkpoint
     out = tmp_path / "eval"
-    _run(
-        str(PEER_PY),
-        str(PEER / "evaluate.py"),
-        "--checkpoint",
-        str(ckpt),
-        "--task",
-        "phone_on_base",
-        "--data",
-        str(work / "data"),
-        "--out",
-        str(out),
-        "--episodes",
-        "1",
-        "--no-progress",
-    )
+    _evaluate(ckpt, work, out)
     rep = json.loads((out / "eval.json").read_text())
     assert rep["complete"] and rep["method"] == "lerobot_act" and rep["checkpoint"] == str(ckpt)
     assert rep["cameras"] == ["front"] and rep["settings"]["image_size"] == 72
@@ -88,29 +73,6 @@ def test_a_lerobot_act_checkpoint_evaluates_in_our_simulator(act_checkpoint, tmp
 
 def test_the_adapter_refuses_seeds_the_policy_was_trained_on(act_checkpoint, tmp_path):
     work, ckpt = act_checkpoint
-    run = subprocess.run(
-        [
-            str(PEER_PY),
-            str(PEER / "evaluate.py"),
-            "--checkpoint",
-            str(ckpt),
-            "--task",
-            "phone_on_base",
-            "--data",
-            str(work / "data"),
-            "--out",
-            str(tmp_path / "eval"),
-            "--episodes",
-            "1",
-            "--seed",
-            "1",
-            "--no-progress",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        env=ENV,
-        cwd=ROOT,
-    )
+    run = _evaluate(ckpt, work, tmp_path / "eval", "--seed", "1", check=False)
     assert run.returncode != 0 and "were used for training demonstrations" in run.stderr, run.stderr[-2000:]
     assert not (tmp_path / "eval" / "eval.json").exists()
