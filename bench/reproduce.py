@@ -791,6 +791,9 @@ def benchmarks_md(results: list[dict], charts: dict[str, Path | None]) -> str:
             out += [f"## {title}", "", *lines, ""]
             out += [f"Stages reached, % of the episodes ({order}; the last is success):", ""]
             out += [*table_md(table, results, cell=stages_cell), ""]
+    peers = ROOT / "bench" / "BENCHMARKS_peers.md"  # LeRobot's own ACT and DP (bench/peers/lerobot)
+    if peers.exists():
+        out += [peers.read_text().rstrip(), ""]
     for d in results:
         out += [
             f"## {d['task']}: runs",
