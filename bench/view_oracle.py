@@ -97,13 +97,13 @@ def agree(a: np.ndarray, b: np.ndarray) -> float | None:
 @torch.no_grad()
 def camera_losses(module, contexts: list[torch.Tensor], nxt: tuple, seeds: list[int]) -> torch.Tensor:
     """(draws, V, B) next-chunk losses, the same random numbers for every camera of a draw."""
-    qpos, actions, is_pad = nxt
-    out = torch.empty(len(seeds), len(contexts), qpos.shape[0])
-    for k, seed in enumerate(seeds):
-        for v, ctx in enumerate(contexts):
-            g = torch.Generator().manual_seed(seed)
-            out[k, v], _ = module.decoder.loss(ctx, qpos, actions, is_pad, generator=g, reduction="none")
-    return out
+    from maeselect.models.objectives import Counterfactual, NextChunk
+
+    chunk = NextChunk(*nxt, images=None, encode=None, contexts=None, context_of=None)
+    stack = torch.stack(contexts, dim=1)
+    return torch.stack(
+        [Counterfactual().camera_losses(module.decoder, stack, chunk, seed=s).T for s in seeds]
+    )
 
 
 def ste_signal(module, images: torch.Tensor, contexts: list[torch.Tensor], nxt: tuple, seed: int, c: int):

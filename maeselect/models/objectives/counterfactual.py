@@ -54,10 +54,14 @@ class Counterfactual(ViewObjective):
         self.tau = tau
         self.train_views = train_views
 
-    def camera_losses(self, decoder, candidates: torch.Tensor, nxt: NextChunk) -> torch.Tensor:
-        """L^v per sample (B, V), one decoder pass per camera with the same random numbers."""
+    def camera_losses(
+        self, decoder, candidates: torch.Tensor, nxt: NextChunk, seed: int | None = None
+    ) -> torch.Tensor:
+        """L^v per sample (B, V), one decoder pass per camera with the same random numbers (drawn from
+        ``seed``; default a seed from the global RNG, so seed_everything holds)."""
         b, v = candidates.shape[:2]
-        seed = int(torch.randint(0, 2**62, (1,)).item())  # from the global RNG: seed_everything holds
+        if seed is None:
+            seed = int(torch.randint(0, 2**62, (1,)).item())
         losses = []
         for view in range(v):
             g = torch.Generator().manual_seed(seed)
