@@ -139,10 +139,8 @@ class MAEContext(ObservationEncoder):
         self.cache: dict[tuple[int, tuple[int, ...]], torch.Tensor] | None = {} if cache else None
 
     def _context(self, views: torch.Tensor, view_ids: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor:
-        if self.frozen:
-            with torch.no_grad():
-                return self.mae.context(views, self.mae_ids[view_ids], qpos)
-        return self.mae.context(views, self.mae_ids[view_ids], qpos)
+        with torch.set_grad_enabled(torch.is_grad_enabled() and not self.frozen):
+            return self.mae.context(views, self.mae_ids[view_ids], qpos)
 
     def forward(
         self,
@@ -188,10 +186,8 @@ class MAEEncoderFeatures(MAEContext):
         qpos: torch.Tensor,
         keys: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        if self.frozen:
-            with torch.no_grad():
-                return self.mae.encode(views, self.mae_ids[view_ids])
-        return self.mae.encode(views, self.mae_ids[view_ids])
+        with torch.set_grad_enabled(torch.is_grad_enabled() and not self.frozen):
+            return self.mae.encode(views, self.mae_ids[view_ids])
 
 
 class ResNetObservation(ObservationEncoder):
