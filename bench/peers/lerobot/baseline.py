@@ -165,6 +165,7 @@ def main(argv: list[str] | None = None) -> None:
         ckpt = run / "checkpoints" / f"{step:06d}" / "pretrained_model"
         if a.step is None and not ckpt.is_dir():
             log = run.with_suffix(".log")
+            log.parent.mkdir(parents=True, exist_ok=True)
             with log.open("a") as f:
                 subprocess.run(train_cmd, cwd=ROOT, stdout=f, stderr=subprocess.STDOUT, check=True)
         if not ckpt.is_dir():
@@ -194,6 +195,9 @@ def main(argv: list[str] | None = None) -> None:
         policy = LeRobotPolicy(ckpt, task=a.task, train_seeds=train_seeds_of(a.data))
         rep = evaluate(policy, a.task, range(a.seed, a.seed + a.episodes), out, progress=False, plot=False)
         label, ours = ROWS[row]
+        # another baseline.py (the other row, run beside this one) may have written since we read it
+        if results.exists():
+            doc["rows"] = {**doc["rows"], **json.loads(results.read_text()).get("rows", {})}
         doc["rows"][f"lerobot_{row}_{a.view}"] = {
             "label": label,
             "views": [a.view],
