@@ -22,8 +22,6 @@ model:
       init_args: {hidden_dim: 512, heads: 8, encoder_layers: 4, memory_layers: 4, layers: 7, ffn_dim: 3200, dropout: 0.1,
         latent_dim: 32, kl_weight: 10.0}
     observation: mae_context
-    state_dim: 14
-    action_dim: 14
     normalization: meanstd
     lr: 1.0e-05
     weight_decay: 0.0001

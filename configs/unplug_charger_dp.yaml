@@ -21,8 +21,6 @@ model:
       class_path: maeselect.models.decoders.diffusion.DiffusionDecoder
       init_args: {hidden_dim: 256, layers: 8, heads: 4, dropout: 0.1, num_train_steps: 100, num_inference_steps: 10}
     observation: resnet
-    state_dim: 7
-    action_dim: 7
     normalization: minmax
     lr: 0.0001
     weight_decay: 1.0e-06

@@ -113,11 +113,13 @@ def explicit_options(parser: LightningArgumentParser, args) -> set[str] | None:
 
 
 def infer_from_data(config: Namespace, explicit: set[str] | None) -> None:
-    """Fill what the config leaves unset from the data: ``data.cameras`` (null: every camera of the data)
-    and the model's ``state_dim`` / ``action_dim`` (not named by any config or flag), with one log line.
+    """Fill what the config leaves unset from the data, with one log line: ``data.cameras`` (null:
+    every camera of the data), the policy's ``state_dim`` / ``action_dim`` and the MV-MAE's
+    ``state_dim`` / ``num_views`` (each when no config or flag names it).
 
-    A value the config does set is kept: the model then refuses data that disagrees (with a clear
-    error in its ``setup``), as it refuses an MV-MAE checkpoint of other cameras.
+    With no data yet but ``data.task`` set, the values are the task's (what ``prepare_data`` will
+    collect). A value the config does set is kept: the model then refuses data that disagrees (with
+    a clear error in its ``setup``), as it refuses an MV-MAE checkpoint of other cameras.
     """
     import inspect
     import logging
@@ -135,23 +137,39 @@ def infer_from_data(config: Namespace, explicit: set[str] | None) -> None:
     except (ImportError, AttributeError, TypeError, ValueError):
         return
     init = data.init_args
-    dims = [k for k in ("state_dim", "action_dim")
-            if k in params and explicit is not None and f"model.init_args.{k}" not in explicit]
-    if (init.get("cameras") is not None and not dims) or detect_format(init.data_dir) is None:
-        return  # nothing to infer, or no data yet (prepare_data generates it from the task)
+    # config key -> (the name of the value in ChunkDataModule.inferred(), the parameter's default)
+    wanted = {f"model.init_args.{k}": (k, params[k].default)
+              for k in ("state_dim", "action_dim") if k in params}
+    mae = model.init_args.get("mae") if "mae" in params else None
+    if isinstance(mae, Namespace) and mae.get("class_path") and mae.get("init_args") is not None:
+        try:
+            mae_params = inspect.signature(_import(mae.class_path)).parameters
+        except (ImportError, AttributeError, TypeError, ValueError):
+            mae_params = {}
+        wanted.update({f"model.init_args.mae.init_args.{k}": (src, mae_params[k].default) for k, src in
+                       (("state_dim", "state_dim"), ("num_views", "num_cameras")) if k in mae_params})
+    # Unset: named by no config or flag. When that cannot be told (explicit_options could not parse
+    # without defaults), a value still at its default counts as unset: a value set otherwise is kept.
+    wanted = {k: src for k, (src, default) in wanted.items()
+              if (k not in explicit if explicit is not None else config.get(k) == default)}
+    no_data = detect_format(init.data_dir) is None
+    if (init.get("cameras") is not None and not wanted) or (no_data and init.get("task") is None):
+        return  # nothing to infer, or no data and no task (the data module says so clearly)
     found = ChunkDataModule(**init.as_dict()).inferred()
+    found["num_cameras"] = len(found["cameras"])
     said = [f"format {found['format']}"]
     if init.get("cameras") is None:
         init.cameras = found["cameras"]
         said.append(f"cameras {found['cameras']}")
         if "cameras" in params:
             model.init_args.cameras = found["cameras"]
-    for key in dims:
-        model.init_args[key] = found[key]
-        said.append(f"{key} {found[key]}")
-    if init.get("episodes") is None:
+    for key, src in wanted.items():
+        config[key] = found[src]
+        said.append(f"{key.replace('model.init_args.', '').replace('.init_args', '')} {found[src]}")
+    if init.get("episodes") is None and found["episodes"] is not None:
         said.append(f"episodes {found['episodes']}")
-    logging.getLogger(__name__).info("inferred from %s: %s", init.data_dir, ", ".join(said))
+    where = f"task {init.task} (no data yet in {init.data_dir})" if no_data else str(init.data_dir)
+    logging.getLogger(__name__).info("inferred from %s: %s", where, ", ".join(said))
 
 
 def _import(class_path: str):

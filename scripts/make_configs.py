@@ -22,19 +22,20 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
 
-# task id -> what the paper uses for it (Sec. 4.3): cameras (first, second), chunk T, epochs, dims.
+# task id -> what the paper uses for it (Sec. 4.3): cameras (first, second), chunk T, epochs.
+# (No state or action dims: the CLI reads them from the data, or from the task before collection.)
 TASKS: dict[str, dict] = {
-    "insertion": dict(cameras=["top", "front"], chunk=100, epochs=1000, state_dim=14, action_dim=14),
-    "box_in_cabinet": dict(cameras=["top", "left"], chunk=100, epochs=1000, state_dim=7, action_dim=7),
-    "box_in_bin": dict(cameras=["top", "left"], chunk=100, epochs=1000, state_dim=7, action_dim=7),
+    "insertion": dict(cameras=["top", "front"], chunk=100, epochs=1000),
+    "box_in_cabinet": dict(cameras=["top", "left"], chunk=100, epochs=1000),
+    "box_in_bin": dict(cameras=["top", "left"], chunk=100, epochs=1000),
     "box_in_bin_disturbance": dict(
-        cameras=["top", "left"], chunk=100, epochs=1000, state_dim=7, action_dim=7
+        cameras=["top", "left"], chunk=100, epochs=1000
     ),
     # RLBench tasks (MuJoCo stand-ins, maeselect/sim/rlbench_tasks.py): T = 20, 600 epochs.
-    "phone_on_base": dict(cameras=["front", "wrist"], chunk=20, epochs=600, state_dim=7, action_dim=7),
-    "pick_up_cup": dict(cameras=["front", "wrist"], chunk=20, epochs=600, state_dim=7, action_dim=7),
-    "take_umbrella": dict(cameras=["front", "wrist"], chunk=20, epochs=600, state_dim=7, action_dim=7),
-    "unplug_charger": dict(cameras=["top", "wrist"], chunk=20, epochs=600, state_dim=7, action_dim=7),
+    "phone_on_base": dict(cameras=["front", "wrist"], chunk=20, epochs=600),
+    "pick_up_cup": dict(cameras=["front", "wrist"], chunk=20, epochs=600),
+    "take_umbrella": dict(cameras=["front", "wrist"], chunk=20, epochs=600),
+    "unplug_charger": dict(cameras=["top", "wrist"], chunk=20, epochs=600),
 }
 
 DECODERS: dict[str, dict] = {
@@ -148,8 +149,7 @@ def experiment(task: str, method: str) -> dict:
     model = {
         "decoder": dec["decoder"],
         "observation": observation,
-        "state_dim": t["state_dim"],
-        "action_dim": t["action_dim"],
+        # state_dim / action_dim: left to the CLI, which reads them from the data (or the task)
         "normalization": dec["normalization"],
         "lr": dec["lr"],
         "weight_decay": dec["weight_decay"],

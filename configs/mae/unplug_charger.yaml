@@ -50,7 +50,6 @@ model:
         decoder_depth: 8
         decoder_num_heads: 8
         mlp_ratio: 4.0
-        state_dim: 7
         mask_ratio: 0.9
         masked_views: 1
         target: pixels     # Eq. 1; see maeselect/models/mvmae.py for why not pixels_norm

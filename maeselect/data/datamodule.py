@@ -363,8 +363,17 @@ class ChunkDataModule(pl.LightningDataModule):
         when ``cameras`` is None), ``state_dim``, ``action_dim``, ``episodes``, ``format``, ``fps``.
 
         Reads one episode's arrays (HDF5) or the metadata (LeRobot); no full validation, so it is
-        cheap enough to call before the model is built (:mod:`maeselect.train` does).
+        cheap enough to call before the model is built (:mod:`maeselect.train` does). With no data
+        yet and ``task`` set, the answers are the task's: what :meth:`prepare_data` will collect.
         """
+        if detect_format(self.data_dir) is None and self.task is not None:
+            from maeselect.sim.registry import task_class
+
+            cls = task_class(self.task)
+            cameras = self.cameras if self.cameras is not None else list(cls.default_cameras)
+            return {"format": "act_hdf5 (to collect)", "cameras": list(cameras),
+                    "state_dim": int(cls.state_dim), "action_dim": int(cls.action_dim),
+                    "episodes": self.episodes, "fps": int(cls.fps)}
         reader = self._reader()
         cameras = self.cameras if self.cameras is not None else self._all_cameras()
         names = reader.list_episodes()

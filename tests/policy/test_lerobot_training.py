@@ -56,21 +56,29 @@ def test_lerobot_written_dataset_trains_mae_select_with_only_data_options(lerobo
     assert dm.spec["cameras"] == ["left", "top"] == list(model.cameras)
     assert dm.cache_mode == "ram" and len(dm.episode_infos) == 3
     lines = [r.getMessage() for r in caplog.records if r.getMessage().startswith("inferred from")]
-    assert lines == [f"inferred from {lerobot_data}: format lerobot, cameras ['left', 'top'], episodes 3"]
+    assert lines == [f"inferred from {lerobot_data}: format lerobot, cameras ['left', 'top'], "
+                     "state_dim 7, action_dim 7, episodes 3"]
     assert (tmp_path / "run" / "checkpoints").is_dir() or list((tmp_path / "run").rglob("*.ckpt"))
 
 
-def test_state_and_action_dims_left_unset_are_read_from_the_data(lerobot_data, tmp_path, caplog):
-    # The insertion config is for a 14-dof bimanual robot; without its dims it fits the 7-dof data.
-    text = (CONFIGS / "insertion_mae_select.yaml").read_text()
-    stripped = "\n".join(line for line in text.splitlines()
-                         if not line.strip().startswith(("state_dim:", "action_dim:")))
-    experiment = tmp_path / "insertion_without_dims.yaml"
-    experiment.write_text(stripped)
+def test_the_config_of_another_robot_fits_the_data_with_only_data_options(lerobot_data, tmp_path, caplog):
+    # configs/insertion_* are for the 14-dof bimanual robot; they name no dims, so they fit 7-dof data.
     with caplog.at_level(logging.INFO, logger="maeselect.train"):
-        cli = build_cli(_argv(tmp_path, lerobot_data, experiment), run=False)
+        cli = build_cli(_argv(tmp_path, lerobot_data, CONFIGS / "insertion_mae_select.yaml"), run=False)
     assert (cli.model.hparams.state_dim, cli.model.hparams.action_dim) == (7, 7)
+    assert list(cli.model.cameras) == ["left", "top"]
     assert any("state_dim 7, action_dim 7" in r.getMessage() for r in caplog.records)
+
+
+def test_mv_mae_pretraining_reads_its_state_dim_from_the_data(lerobot_data, tmp_path):
+    overlay = tmp_path / "my_data.yaml"
+    overlay.write_text(f"data:\n  init_args: {{data_dir: {lerobot_data}, task: null, cameras: null, "
+                       "episodes: null}\n")
+    mae = CONFIGS / "mae"
+    argv = ["--config", str(mae / "insertion.yaml"), "--config", str(mae / "cpu.yaml"),
+            "--config", str(overlay)]
+    cli = build_cli(argv, run=False)
+    assert cli.model.mae.state_dim == 7
 
 
 def test_a_config_that_names_other_dims_is_refused(lerobot_data, tmp_path):
