@@ -12,6 +12,7 @@
 #               with it in lerobot 0.4.4 (its EpisodeAwareSampler indexes the whole dataset: IndexError),
 #               so export only the training episodes instead (see docs/lerobot.md).
 #   SAVE_FREQ (environment): checkpoint every this many steps (default STEPS / 4).
+#   LR (environment): the learning rate, backbone included (default 1e-3, our CPU size's).
 # An OUT_DIR that already holds a checkpoint is resumed (`--resume=true`), so a run cut short goes on.
 #
 # Sizes: ACT as configs/decoders/act.yaml under configs/cpu.yaml (width 64, 4 heads, ffn 128, 4
@@ -46,12 +47,12 @@ case "$policy" in
       --policy.dim_feedforward=128 --policy.n_encoder_layers=4 --policy.n_decoder_layers=2 \
       --policy.n_vae_encoder_layers=4 --policy.latent_dim=32 --policy.kl_weight=10 \
       --policy.chunk_size=20 --policy.n_action_steps=20 \
-      --policy.optimizer_lr=1e-3 --policy.optimizer_lr_backbone=1e-3 ;;
+      --policy.optimizer_lr="${LR:-1e-3}" --policy.optimizer_lr_backbone="${LR:-1e-3}" ;;
   dp)
     exec "$train" "${common[@]}" --policy.type=diffusion --policy.n_obs_steps=1 --policy.horizon=20 \
       --policy.n_action_steps=20 --policy.drop_n_last_frames=0 --policy.down_dims='[64,128]' \
       --policy.diffusion_step_embed_dim=64 --policy.crop_shape='[64,64]' --policy.crop_is_random=false \
       --policy.noise_scheduler_type=DDIM --policy.num_inference_steps=10 \
-      --policy.optimizer_lr=1e-3 --policy.scheduler_warmup_steps=10 ;;
+      --policy.optimizer_lr="${LR:-1e-3}" --policy.scheduler_warmup_steps=10 ;;
   *) echo "policy must be act or dp; got '$policy'" >&2; exit 2 ;;
 esac
