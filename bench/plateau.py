@@ -1,0 +1,122 @@
+"""Did each CPU-size row train to a validation plateau, and in how long? Writes bench/results/plateau.json.
+
+The target of the training-speed issue: a Table 1 row at the CPU size reaches a validation plateau,
+its last three epochs' ``val/loss`` within 5% of each other ((max - min) / min), in at most 60
+minutes on this machine. This reads what the rows of ``bench/reproduce.py`` already logged (each
+run's Lightning ``metrics.csv`` under ``repro/<task>/runs/<row>/``) and their ``train_wall_s`` from
+``bench/results/repro_<task>.json``; it trains nothing.
+
+For a row that chooses its camera ``val/loss`` holds the selector's cross-entropy too (from stage
+two on), so its plateau is judged on ``val/action`` + ``val/next_action`` where logged; the row
+says which metric it used.
+
+    .venv/bin/python bench/plateau.py                 # every task under repro/
+    .venv/bin/python bench/plateau.py --tasks box_in_bin --within 0.05 --minutes 60
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "bench" / "results"
+
+
+def epoch_losses(metrics: Path) -> tuple[str, dict[int, float]]:
+    """(metric name, {epoch: value}) of the run's validation loss per epoch."""
+    rows = list(csv.DictReader(metrics.open()))
+    split = any(r.get("val/next_action") for r in rows)
+    name = "val/action + val/next_action" if split else "val/loss"
+    out: dict[int, float] = {}
+    for r in rows:
+        if split and r.get("val/action") and r.get("val/next_action"):
+            out[int(r["epoch"])] = float(r["val/action"]) + float(r["val/next_action"])
+        elif not split and r.get("val/loss"):
+            out[int(r["epoch"])] = float(r["val/loss"])
+    return name, out
+
+
+def plateau_epoch(losses: list[float], within: float) -> int | None:
+    """The first epoch (0-based) that ends three consecutive epochs within ``within``; None if none."""
+    for i in range(2, len(losses)):
+        last = losses[i - 2 : i + 1]
+        if (max(last) - min(last)) / min(last) <= within:
+            return i
+    return None
+
+
+def row_report(task: str, key: str, run_dir: Path, row: dict, within: float, minutes: float) -> dict | None:
+    csvs = sorted(run_dir.glob("version_*/metrics.csv"), key=lambda p: p.stat().st_mtime)
+    if not csvs:
+        return None
+    metric, per_epoch = epoch_losses(csvs[-1])
+    epochs = sorted(per_epoch)
+    if len(epochs) < 3:
+        return None
+    losses = [per_epoch[e] for e in epochs]
+    last = losses[-3:]
+    wall = row.get("train_wall_s")
+    at = plateau_epoch(losses, within)
+    at_min = None if at is None or wall is None else round(wall / len(epochs) * (at + 1) / 60, 1)
+    return {
+        "task": task,
+        "row": key,
+        "label": row.get("label", key),
+        "metric": metric,
+        "epochs": len(epochs),
+        "losses": [round(x, 5) for x in losses],
+        "last_three_spread": round((max(last) - min(last)) / min(last), 4),
+        "plateaued": (max(last) - min(last)) / min(last) <= within,
+        "plateau_epoch": at,
+        "train_minutes": None if wall is None else round(wall / 60, 1),
+        "minutes_to_plateau": at_min,
+        "meets_target": at_min is not None and at_min <= minutes,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--work", default=str(ROOT / "repro"), help="bench/reproduce.py's work folder")
+    ap.add_argument("--tasks", default=None, help="comma-separated (default: every task under --work)")
+    ap.add_argument("--within", type=float, default=0.05, help="plateau: three epochs within this (0.05)")
+    ap.add_argument("--minutes", type=float, default=60.0, help="the target's minutes (60)")
+    ap.add_argument("--out", default=str(RESULTS / "plateau.json"))
+    a = ap.parse_args(argv)
+    work = Path(a.work)
+    tasks = a.tasks.split(",") if a.tasks else sorted(p.name for p in work.iterdir() if (p / "runs").is_dir())
+    report = []
+    for task in tasks:
+        res = RESULTS / f"repro_{task}.json"
+        if not res.exists():
+            raise SystemExit(f"{res}: no results of task {task!r}; run bench/reproduce.py --task {task}")
+        rows = json.loads(res.read_text())["rows"]
+        for key, row in sorted(rows.items()):
+            got = row_report(task, key, work / task / "runs" / key, row, a.within, a.minutes)
+            if got is not None:
+                report.append(got)
+    doc = {
+        "command": "python bench/plateau.py" + (f" --tasks {a.tasks}" if a.tasks else ""),
+        "within": a.within,
+        "target_minutes": a.minutes,
+        "finished": time.strftime("%Y-%m-%d %H:%M:%S"),
+        "rows": report,
+    }
+    out = Path(a.out)
+    tmp = out.with_name(out.name + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=1) + "\n")
+    tmp.replace(out)
+    print("| task | row | epochs | last three within | plateau at epoch | train min | minutes to plateau |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    for r in report:
+        at = "-" if r["plateau_epoch"] is None else r["plateau_epoch"] + 1
+        print(f"| {r['task']} | {r['row']} | {r['epochs']} | {r['last_three_spread']:.1%} | {at} | "
+              f"{r['train_minutes']} | {r['minutes_to_plateau'] or '-'} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

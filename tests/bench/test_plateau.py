@@ -1,0 +1,55 @@
+"""bench/plateau.py judges each stored row's validation curve: three epochs within 5%, and when."""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "bench"))
+
+import plateau  # noqa: E402
+
+
+def _metrics(path: Path, per_epoch: list[dict[str, float]]) -> None:
+    path.parent.mkdir(parents=True)
+    keys = sorted({k for e in per_epoch for k in e})
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, ["epoch", "step", "train/loss", *keys])
+        w.writeheader()
+        for epoch, vals in enumerate(per_epoch):
+            w.writerow({"epoch": epoch, "step": 10 * epoch + 9, "train/loss": 1.0})  # a train-only line
+            w.writerow({"epoch": epoch, "step": 10 * epoch + 9, **vals})
+
+
+def test_first_epoch_ending_three_within_the_band():
+    assert plateau.plateau_epoch([1.0, 0.5, 0.3, 0.29, 0.295, 0.2], 0.05) == 4
+    assert plateau.plateau_epoch([1.0, 0.5, 0.3, 0.2], 0.05) is None
+
+
+def test_rows_report_minutes_to_plateau_and_the_selecting_rows_metric(tmp_path):
+    work, results = tmp_path / "repro", tmp_path / "results"
+    runs = work / "toy" / "runs"
+    _metrics(runs / "dp_left" / "version_0" / "metrics.csv",
+             [{"val/loss": v} for v in (0.5, 0.2, 0.1, 0.1, 0.102, 0.101)])
+    # A selecting row: val/loss jumps with the selector's cross-entropy; its action terms flatten.
+    _metrics(runs / "mae_select" / "version_0" / "metrics.csv",
+             [{"val/loss": a + n + (0.6 if i >= 2 else 0), "val/action": a, "val/next_action": n}
+              for i, (a, n) in enumerate([(0.3, 0.3), (0.2, 0.2), (0.1, 0.1), (0.1, 0.1), (0.1, 0.1)])])
+    _metrics(runs / "short" / "version_0" / "metrics.csv", [{"val/loss": 1.0}, {"val/loss": 0.5}])
+    results.mkdir()
+    (results / "repro_toy.json").write_text(json.dumps({"rows": {
+        "dp_left": {"train_wall_s": 600.0}, "mae_select": {"train_wall_s": 3000.0}, "short": {}}}))
+    plateau.RESULTS = results
+    out = tmp_path / "plateau.json"
+    assert plateau.main(["--work", str(work), "--out", str(out), "--minutes", "9"]) == 0
+    rows = {r["row"]: r for r in json.loads(out.read_text())["rows"]}
+    assert set(rows) == {"dp_left", "mae_select"}  # fewer than three epochs: nothing to judge
+    dp = rows["dp_left"]
+    assert dp["plateaued"] and dp["plateau_epoch"] == 4 and dp["minutes_to_plateau"] == 8.3
+    assert dp["meets_target"]
+    sel = rows["mae_select"]
+    assert sel["metric"] == "val/action + val/next_action" and sel["plateau_epoch"] == 4
+    assert sel["minutes_to_plateau"] == 50.0 and not sel["meets_target"]
