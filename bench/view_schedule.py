@@ -9,7 +9,11 @@ choice is replaced by a schedule:
 - ``grasp:<a>><b>``: camera ``a`` until the policy's chunk closes the gripper, ``b`` from the next
   chunk on (the gripper is the last action dimension; "closed" is below the centre of its
   training-statistics range). Only what a deployed policy knows is used;
-- ``time:<k>:<a>><b>``: ``a`` for the first ``k`` chunks, then ``b``.
+- ``time:<k>:<a>><b>``: ``a`` for the first ``k`` chunks, then ``b``;
+- ``expert:<k>:<cam>``: the task's scripted expert acts for the first ``k`` chunks (the frames
+  are still taken from ``cam``), then the policy on ``cam``. Not a deployable schedule: it asks
+  how the policy does once its first chunks are right, i.e. whether those chunks are where it
+  loses.
 
     .venv/bin/python bench/view_schedule.py --ckpt <last.ckpt> --schedules 'fixed:top,grasp:top>left'
 
@@ -43,6 +47,9 @@ class Scheduled:
         if kind == "fixed":
             self.first = self.then = rest
             self.switch = None
+        elif kind == "expert":
+            k, _, cam = rest.partition(":")
+            self.k, self.first, self.then, self.switch = int(k), cam, cam, "expert"
         elif kind in ("grasp", "time"):
             self.k = None
             if kind == "time":
@@ -51,12 +58,19 @@ class Scheduled:
             self.first, _, self.then = rest.partition(">")
             self.switch = kind
         else:
-            raise SystemExit(f"--schedules {spec!r}: give fixed:<cam>, grasp:<a>><b> or time:<k>:<a>><b>")
+            raise SystemExit(
+                f"--schedules {spec!r}: give fixed:<cam>, grasp:<a>><b>, time:<k>:<a>><b> or expert:<k>:<cam>"
+            )
         bad = [c for c in (self.first, self.then) if c not in cams]
         if bad:
             raise SystemExit(f"--schedules {spec!r}: camera(s) {bad} are not among the policy's {cams}")
         # The normaliser's centre of the gripper action: the middle of its range with min-max scaling.
         self.closed_below = float(policy.module.normalizer.action_offset[-1])
+        self.expert = None
+        if self.switch == "expert":
+            from maeselect.eval.expert_policy import ExpertPolicy
+
+            self.expert = ExpertPolicy(policy.task, [cam], policy.chunk_size, policy.image_size)
 
     def __getattr__(self, name):
         return getattr(self.policy, name)
@@ -67,10 +81,15 @@ class Scheduled:
 
     def reset(self, seed: int) -> list[str]:
         self.policy.reset(seed)
+        if self.expert is not None:
+            self.expert.reset(seed)
         self.chunks, self.switched = 0, False
         return [self.first]
 
     def act(self, obs):
+        if self.expert is not None and self.chunks < self.k:
+            self.chunks += 1
+            return self.expert.act(obs)
         out = self.policy.act(obs)
         self.chunks += 1
         if self.switch == "grasp":

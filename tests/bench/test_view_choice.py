@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import lightning as L
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -137,3 +138,23 @@ def test_schedules_drive_the_cameras(ckpt, tmp_path, monkeypatch):
     assert per_chunk["top"] == 2 and per_chunk["left"] > 0  # two chunks on top, then left
     with pytest.raises(SystemExit, match="not among the policy's"):
         view_schedule.main([*args[:2], "--schedules", "fixed:wrist", *args[4:]])
+
+
+def test_expert_schedule_plays_the_experts_first_chunks_then_the_policy(ckpt):
+    from maeselect.contract import Observation
+    from maeselect.eval.expert_policy import ExpertPolicy
+    from maeselect.policy import CheckpointPolicy
+
+    path, _ = ckpt
+    policy = CheckpointPolicy.from_checkpoint(str(path))
+    wrapped = view_schedule.Scheduled(policy, "expert:1:left")
+    assert wrapped.reset(100000) == ["left"]
+    frames = {"left": np.zeros((SIZE, SIZE, 3), np.uint8)}
+    qpos = np.zeros(7, np.float32)
+    expert = ExpertPolicy("box_in_bin", ["left"], policy.chunk_size, SIZE)
+    expert.reset(100000)
+    first = wrapped.act(Observation(frames, qpos, step=0))
+    np.testing.assert_array_equal(first.actions, expert.chunk(0))
+    second = wrapped.act(Observation(frames, qpos, step=policy.chunk_size))
+    assert not np.allclose(second.actions, expert.chunk(policy.chunk_size))  # the policy's, untrained
+    assert second.next_views == ["left"]
