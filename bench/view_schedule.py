@@ -13,7 +13,8 @@ choice is replaced by a schedule:
 - ``expert:<k>:<cam>``: the task's scripted expert acts for the first ``k`` chunks (the frames
   are still taken from ``cam``), then the policy on ``cam``. Not a deployable schedule: it asks
   how the policy does once its first chunks are right, i.e. whether those chunks are where it
-  loses.
+  loses. ``expert:<k>:hold`` is its control: the expert's first ``k`` chunks, then the arm holds
+  the expert's last action (what the expert's chunks achieve without the policy).
 
     .venv/bin/python bench/view_schedule.py --ckpt <last.ckpt> --schedules 'fixed:top,grasp:top>left'
 
@@ -44,11 +45,14 @@ class Scheduled:
         self.policy, self.spec = policy, spec
         cams = list(policy.cameras)
         kind, _, rest = spec.partition(":")
+        self.hold = False
         if kind == "fixed":
             self.first = self.then = rest
             self.switch = None
         elif kind == "expert":
             k, _, cam = rest.partition(":")
+            self.hold = cam == "hold"
+            cam = cams[0] if self.hold else cam
             self.k, self.first, self.then, self.switch = int(k), cam, cam, "expert"
         elif kind in ("grasp", "time"):
             self.k = None
@@ -70,7 +74,7 @@ class Scheduled:
         if self.switch == "expert":
             from maeselect.eval.expert_policy import ExpertPolicy
 
-            self.expert = ExpertPolicy(policy.task, [cam], policy.chunk_size, policy.image_size)
+            self.expert = ExpertPolicy(policy.task, [self.first], policy.chunk_size, policy.image_size)
 
     def __getattr__(self, name):
         return getattr(self.policy, name)
@@ -87,9 +91,15 @@ class Scheduled:
         return [self.first]
 
     def act(self, obs):
-        if self.expert is not None and self.chunks < self.k:
+        if self.expert is not None and (self.chunks < self.k or self.hold):
             self.chunks += 1
-            return self.expert.act(obs)
+            out = self.expert.act(obs) if self.chunks <= self.k else None
+            if out is not None:
+                self.last_action = np.asarray(out.actions)[-1]
+                return out
+            from maeselect.contract import PolicyOutput
+
+            return PolicyOutput(np.repeat(self.last_action[None], self.policy.chunk_size, 0), [self.first])
         out = self.policy.act(obs)
         self.chunks += 1
         if self.switch == "grasp":

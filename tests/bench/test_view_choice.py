@@ -158,3 +158,8 @@ def test_expert_schedule_plays_the_experts_first_chunks_then_the_policy(ckpt):
     second = wrapped.act(Observation(frames, qpos, step=policy.chunk_size))
     assert not np.allclose(second.actions, expert.chunk(policy.chunk_size))  # the policy's, untrained
     assert second.next_views == ["left"]
+    held = view_schedule.Scheduled(policy, "expert:1:hold")
+    held.reset(100000)
+    held.act(Observation(frames, qpos, step=0))
+    still = held.act(Observation(frames, qpos, step=policy.chunk_size)).actions
+    np.testing.assert_array_equal(still, np.repeat(expert.chunk(0)[-1:], policy.chunk_size, 0))
