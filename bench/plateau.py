@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -53,7 +54,12 @@ def row_report(task: str, key: str, run_dir: Path, row: dict, within: float, min
     csvs = sorted(run_dir.glob("version_*/metrics.csv"), key=lambda p: p.stat().st_mtime)
     if not csvs:
         return None
-    metric, per_epoch = epoch_losses(csvs[-1])
+    # The run folder may hold a rerun of the row at another budget (bench/reproduce.py replaces the
+    # folder): judge only a curve of the row's own epochs.
+    curves = [c for c in map(epoch_losses, csvs) if row.get("epochs") in (None, len(c[1]))]
+    if not curves:
+        return None
+    metric, per_epoch = curves[-1]
     epochs = sorted(per_epoch)
     if len(epochs) < 3:
         return None
@@ -84,13 +90,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tasks", default=None, help="comma-separated (default: every task under --work)")
     ap.add_argument("--within", type=float, default=0.05, help="plateau: three epochs within this (0.05)")
     ap.add_argument("--minutes", type=float, default=60.0, help="the target's minutes (60)")
-    ap.add_argument("--out", default=str(RESULTS / "plateau.json"))
+    ap.add_argument("--results", default=str(RESULTS), help="folder of repro_<task>.json (bench/results)")
+    ap.add_argument("--out", default=None, help="JSON written (default <results>/plateau.json)")
     a = ap.parse_args(argv)
     work = Path(a.work)
     tasks = a.tasks.split(",") if a.tasks else sorted(p.name for p in work.iterdir() if (p / "runs").is_dir())
     report = []
     for task in tasks:
-        res = RESULTS / f"repro_{task}.json"
+        res = Path(a.results) / f"repro_{task}.json"
         if not res.exists():
             raise SystemExit(f"{res}: no results of task {task!r}; run bench/reproduce.py --task {task}")
         rows = json.loads(res.read_text())["rows"]
@@ -99,13 +106,13 @@ def main(argv: list[str] | None = None) -> int:
             if got is not None:
                 report.append(got)
     doc = {
-        "command": "python bench/plateau.py" + (f" --tasks {a.tasks}" if a.tasks else ""),
+        "command": "python bench/plateau.py " + " ".join(argv if argv is not None else sys.argv[1:]),
         "within": a.within,
         "target_minutes": a.minutes,
         "finished": time.strftime("%Y-%m-%d %H:%M:%S"),
         "rows": report,
     }
-    out = Path(a.out)
+    out = Path(a.out) if a.out else Path(a.results) / "plateau.json"
     tmp = out.with_name(out.name + ".tmp")
     tmp.write_text(json.dumps(doc, indent=1) + "\n")
     tmp.replace(out)

@@ -42,9 +42,9 @@ def test_rows_report_minutes_to_plateau_and_the_selecting_rows_metric(tmp_path):
     results.mkdir()
     (results / "repro_toy.json").write_text(json.dumps({"rows": {
         "dp_left": {"train_wall_s": 600.0}, "mae_select": {"train_wall_s": 3000.0}, "short": {}}}))
-    plateau.RESULTS = results
     out = tmp_path / "plateau.json"
-    assert plateau.main(["--work", str(work), "--out", str(out), "--minutes", "9"]) == 0
+    argv = ["--work", str(work), "--results", str(results), "--out", str(out), "--minutes", "9"]
+    assert plateau.main(argv) == 0
     rows = {r["row"]: r for r in json.loads(out.read_text())["rows"]}
     assert set(rows) == {"dp_left", "mae_select"}  # fewer than three epochs: nothing to judge
     dp = rows["dp_left"]
