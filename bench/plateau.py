@@ -24,7 +24,10 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 RESULTS = ROOT / "bench" / "results"
+
+from maeselect.eval.report import write_json  # noqa: E402
 
 
 def epoch_losses(metrics: Path) -> tuple[str, dict[int, float]]:
@@ -112,10 +115,7 @@ def main(argv: list[str] | None = None) -> int:
         "finished": time.strftime("%Y-%m-%d %H:%M:%S"),
         "rows": report,
     }
-    out = Path(a.out) if a.out else Path(a.results) / "plateau.json"
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=1) + "\n")
-    tmp.replace(out)
+    write_json(Path(a.out) if a.out else Path(a.results) / "plateau.json", doc)
     print("| task | row | epochs | last three within | plateau at epoch | train min | minutes to plateau |")
     print("|---|---|---:|---:|---:|---:|---:|")
     for r in report:

@@ -91,14 +91,15 @@ class Scheduled:
         return [self.first]
 
     def act(self, obs):
-        if self.expert is not None and (self.chunks < self.k or self.hold):
+        if self.expert is not None and self.chunks < self.k:
             self.chunks += 1
-            out = self.expert.act(obs) if self.chunks <= self.k else None
-            if out is not None:
-                self.last_action = np.asarray(out.actions)[-1]
-                return out
+            out = self.expert.act(obs)
+            self.last_action = np.asarray(out.actions)[-1]
+            return out
+        if self.hold:
             from maeselect.contract import PolicyOutput
 
+            self.chunks += 1
             return PolicyOutput(np.repeat(self.last_action[None], self.policy.chunk_size, 0), [self.first])
         out = self.policy.act(obs)
         self.chunks += 1

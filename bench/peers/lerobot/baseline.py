@@ -37,6 +37,8 @@ sys.path.insert(0, str(ROOT))
 
 from evaluate import LeRobotPolicy, train_seeds_of  # noqa: E402
 
+from maeselect.eval.report import write_json  # noqa: E402
+
 BATCH = 32
 BUDGET_STEPS = 3380  # our phone_on_base rows: 10 epochs x 338 batches of 32 (45 training episodes)
 ROWS = {"act": ("LeRobot ACT", "act_{view}"), "dp": ("LeRobot Diffusion Policy", "dp_{view}")}
@@ -63,12 +65,6 @@ def training_speed(log: Path) -> dict:
         "data_s": round(statistics.fmean(d for _, _, d in windows), 3),
         "logged_steps": windows[-1][0],
     }
-
-
-def atomic_json(path: Path, obj) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=1) + "\n")
-    tmp.replace(path)
 
 
 def our_rows(task: str, view: str) -> dict:
@@ -154,7 +150,7 @@ def main(argv: list[str] | None = None) -> None:
                 runs[:] = [x for x in runs if (x.get("source"), x.get("finished")) != same]
                 runs.append({**r, "source": str(f)})
     if a.speed_only:
-        atomic_json(results, doc)
+        write_json(results, doc)
         return
     for row in [r.strip() for r in a.rows.split(",") if r.strip()]:
         if row not in ROWS:
@@ -216,7 +212,7 @@ def main(argv: list[str] | None = None) -> None:
             "commands": {"train": shlex.join(train_cmd), "evaluate": shlex.join(eval_cmd)},
             "finished": time.strftime("%Y-%m-%d %H:%M:%S"),
         }
-        atomic_json(results, doc)
+        write_json(results, doc)
         print(f"{label} ({step} steps): {rep['successes']}/{rep['n_episodes']} {rep['stage_fractions']}")
 
 
