@@ -37,6 +37,18 @@ rebuilt from every ``repro_*.json`` at the end (or alone with ``--report``).
 
 Training runs go to ``repro/`` (ignored by git): ``repro/<task>/runs/<row>``, evaluations to
 ``repro/<task>/eval/<row>`` (eval.json, episodes.jsonl, views.png), logs next to them.
+
+**Equal wall-clock tables** (issue 18). A size file may name a ``base`` size file it extends and a
+``budget``: ``{wall_clock_s: W, reference: <results folder>}``. Each row then trains for the whole
+epochs nearest to W seconds at its own time per epoch, read from the same row of the reference
+(equal-epoch) results, which must have the same settings but the epochs: the budget is measured on
+this machine, and a rerun trains the same steps however busy the machine is. A row whose epochs
+come out equal to its reference row's is that row, reused. ``subdir`` keeps such runs apart from the
+equal-epoch ones (``repro/<task>/<subdir>/runs/<row>``; the demonstrations and the MV-MAE are
+shared). BENCHMARKS.md shows every budget folder under the report's results folder as its own table:
+
+    .venv/bin/python bench/reproduce.py --task box_in_bin_disturbance --tables table1,selection \
+        --size bench/repro_cpu_wallclock.yaml --results bench/results/wallclock
 """
 
 from __future__ import annotations
@@ -163,21 +175,52 @@ def plan(task: str, tables: list[str]) -> Plan:
             m = "--model.init_args."
             if fast:
                 for c in cams:
-                    p.rows.append(Row(f"f_mae_diffusion_{c}", table, "mae_diffusion", f"MAE-Diffusion{tag}",
-                                      (c,), fast, c))
+                    p.rows.append(
+                        Row(
+                            f"f_mae_diffusion_{c}",
+                            table,
+                            "mae_diffusion",
+                            f"MAE-Diffusion{tag}",
+                            (c,),
+                            fast,
+                            c,
+                        )
+                    )
             # The selector never trains here; on the frozen path its (unused) estimator must still be one
             # that needs no backward through the MV-MAE.
             unused = (f"{m}objective_args={{space: context}}",) if fast else ()
-            p.rows.append(Row(f"{pre}mae_agnostic", table, "mae_select", f"One policy for every view{tag}",
-                              None, (*fast, *unused, f"{m}stage_two_at=1.0"), "select", tuple(cams)))
+            p.rows.append(
+                Row(
+                    f"{pre}mae_agnostic",
+                    table,
+                    "mae_select",
+                    f"One policy for every view{tag}",
+                    None,
+                    (*fast, *unused, f"{m}stage_two_at=1.0"),
+                    "select",
+                    tuple(cams),
+                )
+            )
             for key, label, opt in (
                 ("cf", "counterfactual, theta on the chosen view", (f"{m}objective=counterfactual",)),
-                ("cf_all", "counterfactual, theta on every view",
-                 (f"{m}objective=counterfactual", f"{m}objective_args={{train_views: all}}")),
+                (
+                    "cf_all",
+                    "counterfactual, theta on every view",
+                    (f"{m}objective=counterfactual", f"{m}objective_args={{train_views: all}}"),
+                ),
                 ("ctx", "straight-through in context space", (f"{m}objective_args={{space: context}}",)),
             ):
-                p.rows.append(Row(f"{pre}mae_select_{key}", table, "mae_select", f"MAE-Select, {label}{tag}",
-                                  None, (*fast, *opt), "select"))
+                p.rows.append(
+                    Row(
+                        f"{pre}mae_select_{key}",
+                        table,
+                        "mae_select",
+                        f"MAE-Select, {label}{tag}",
+                        None,
+                        (*fast, *opt),
+                        "select",
+                    )
+                )
         else:
             raise SystemExit(f"reproduce: unknown table {table!r}; choose from {', '.join(TABLES)}")
     seen: dict[str, Row] = {}
@@ -201,13 +244,25 @@ def merged(base, extra):
     return extra
 
 
+def load_size_file(path: Path) -> dict:
+    """A size file, laid over the ``base`` size file it names (relative to its folder), if any."""
+    s = yaml.safe_load(path.read_text()) or {}
+    base = s.pop("base", None)
+    if base is None:
+        return s
+    base_path = path.parent / base
+    if not base_path.is_file():
+        raise SystemExit(f"reproduce: {path}: base {base!r} is not a file ({base_path})")
+    return merged(load_size_file(base_path), s)
+
+
 def size(task: str | None = None) -> dict:
     """The fixed CPU size (bench/repro_cpu.yaml): ``policy`` and ``mae`` overlays, ``eval``, ...
 
     ``per_task.<task>`` holds additions to those parts for one task's rows only (laid over them
     here), so a setting one task needs leaves every other task's stored rows current.
     """
-    s = yaml.safe_load(SIZE_FILE.read_text())
+    s = load_size_file(SIZE_FILE)
     extra = (s.pop("per_task", None) or {}).get(task) or {}
     for part, add in extra.items():
         s[part] = merged(s.get(part), add)
@@ -234,16 +289,18 @@ def decoder_of(method: str, args=()) -> str:
     return "act" if act else "diffusion"
 
 
-def row_settings(method: str, views, s: dict, args=()) -> str:
+def row_settings(method: str, views, s: dict, args=(), epochs: int | None = None) -> str:
     """Digest of the parts of size ``s`` that a row of ``method``, ``views`` and extra ``args`` reads.
 
     A ResNet row reads its own decoder family's ResNet only, not the MV-MAE's pretraining or the
     selector; an MAE row does not read the ResNet; only MAE-Select (``views`` None, or ``"select"``
     as stored) reads the selector; only diffusion rows read ``diffusion``. Changing the stage-0
     epochs therefore reruns the MAE rows and keeps the ResNet baselines, and a diffusion setting
-    keeps the ACT rows.
+    keeps the ACT rows. Under a wall-clock ``budget`` the row's own ``epochs`` count too.
     """
     parts = {k: s.get(k) for k in ("policy", "eval", "episodes")}
+    if s.get("budget"):
+        parts["budget"], parts["epochs"] = s["budget"], epochs
     decoder = decoder_of(method, args)
     if method.startswith("mae"):
         parts["mae"] = s.get("mae")
@@ -273,7 +330,7 @@ def give_rows_own_settings(results: dict) -> bool:
     if not size:
         return changed
     for r in results.get("rows", {}).values():
-        now = row_settings(r["method"], r["views"], size, r.get("extra_args", ()))
+        now = row_settings(r["method"], r["views"], size, r.get("extra_args", ()), r.get("epochs"))
         if r.get("settings") != now and r.get("settings") in older_digests(r, size):
             r["settings"], changed = now, True
     return changed
@@ -281,7 +338,47 @@ def give_rows_own_settings(results: dict) -> bool:
 
 def row_is_current(r: dict, s: dict) -> bool:
     """Whether stored row ``r`` was run with the parts of size ``s`` it depends on."""
-    return r.get("settings") == row_settings(r["method"], r["views"], s, r.get("extra_args", ()))
+    return r.get("settings") == row_settings(
+        r["method"], r["views"], s, r.get("extra_args", ()), r.get("epochs")
+    )
+
+
+def without_budget(s: dict) -> dict:
+    """Size ``s`` as its equal-epoch reference ran it: no budget, no folder of its own."""
+    return {k: v for k, v in s.items() if k not in ("budget", "subdir")}
+
+
+def reference_row(task: str, row: Row, s: dict) -> dict:
+    """The equal-epoch row a wall-clock ``budget`` takes ``row``'s time per epoch from."""
+    ref = Path(s["budget"]["reference"])
+    path = (ref if ref.is_absolute() else ROOT / ref) / f"repro_{task}.json"
+    stored = json.loads(path.read_text()).get("rows", {}) if path.exists() else {}
+    r = stored.get(row.key)
+    how = f"run it there first (bench/reproduce.py --task {task} --rows {row.key})"
+    if r is None:
+        raise SystemExit(
+            f"reproduce: budget.wall_clock_s needs row {row.key!r} in {path} (its time per epoch); {how}"
+        )
+    if r.get("settings") != row_settings(row.method, row.views, without_budget(s), row.args):
+        raise SystemExit(
+            f"reproduce: row {row.key!r} of {path} ran with other settings than this size file's "
+            f"(budget aside), so its time per epoch does not apply; {how}"
+        )
+    return r
+
+
+def budget_epochs(task: str, row: Row, s: dict) -> int | None:
+    """The whole epochs nearest to the budget's seconds at the row's own time per epoch (None: no budget)."""
+    if not s.get("budget"):
+        return None
+    r = reference_row(task, row, s)
+    per_epoch = r["train_wall_s"] / r["epochs"]
+    return max(1, round(float(s["budget"]["wall_clock_s"]) / per_epoch))
+
+
+def home_of(work: Path, s: dict) -> Path:
+    """Where a size's runs, evaluations and logs go: ``work`` or its ``subdir``."""
+    return work / s["subdir"] if s.get("subdir") else work
 
 
 def commit() -> str:
@@ -427,8 +524,11 @@ def csv_logger(folder: Path) -> list[str]:
     ]
 
 
-def fit_args(task: str, row: Row, work: Path, s: dict, mae_ckpt: str | None) -> list[str]:
-    """The ``cli.py fit`` command of ``row``; the size overlay ``work/policy_size.yaml`` must exist."""
+def fit_args(
+    task: str, row: Row, work: Path, s: dict, mae_ckpt: str | None, epochs: int | None = None
+) -> list[str]:
+    """The ``cli.py fit`` command of ``row``; the size overlay ``work/policy_size.yaml`` must exist.
+    ``epochs`` (a wall-clock budget's) replaces the size's max_epochs."""
     overlay = work / "policy_size.yaml"
     args = [
         sys.executable,
@@ -447,8 +547,10 @@ def fit_args(task: str, row: Row, work: Path, s: dict, mae_ckpt: str | None) -> 
         str(overlay),
         f"--data.init_args.data_dir={work / 'data'}",
         f"--data.init_args.episodes={s['episodes']}",
-        *csv_logger(work / "runs" / row.key),
+        *csv_logger(home_of(work, s) / "runs" / row.key),
     ]
+    if epochs is not None:
+        args.append(f"--trainer.max_epochs={epochs}")
     if row.views is not None:
         args.append(f"--model.init_args.views=[{','.join(row.views)}]")
     decoder = decoder_of(row.method, row.args)
@@ -487,18 +589,21 @@ def final_val_l1(run_dir: Path) -> float | None:
     return value
 
 
-def run_row(task: str, row: Row, work: Path, s: dict, mae: dict | None, threads: int) -> dict:
-    run_dir = work / "runs" / row.key
+def run_row(
+    task: str, row: Row, work: Path, s: dict, mae: dict | None, threads: int, epochs: int | None = None
+) -> dict:
+    home = home_of(work, s)
+    run_dir = home / "runs" / row.key
     if run_dir.exists():  # an interrupted row starts over: its settings are the same, its state is not
         shutil.rmtree(run_dir)
     started_at = commit()  # the code that trains this row (HEAD may move while it runs)
-    cmd = fit_args(task, row, work, s, mae["ckpt"] if mae else None)
-    train_s = run_logged(cmd, work / "logs" / f"{row.key}.fit.txt", work, threads)
+    cmd = fit_args(task, row, work, s, mae["ckpt"] if mae else None, epochs)
+    train_s = run_logged(cmd, home / "logs" / f"{row.key}.fit.txt", work, threads)
     found = sorted(run_dir.rglob("last.ckpt"))
     if len(found) != 1:
         raise RuntimeError(f"{row.key}: expected one last.ckpt under {run_dir}, found {found}")
     ckpt = found[0]
-    steps, epochs = steps_of(ckpt), s["policy"]["trainer"]["max_epochs"]
+    steps, epochs = steps_of(ckpt), epochs or s["policy"]["trainer"]["max_epochs"]
     ev = s["eval"]
     eval_s, reports = 0.0, {}
     for view in row.evals or (None,):
@@ -515,19 +620,19 @@ def run_row(task: str, row: Row, work: Path, s: dict, mae: dict | None, threads:
                 "--seed",
                 str(ev["seed"]),
                 "--out",
-                str(work / "eval" / name),
+                str(home / "eval" / name),
                 "--no-progress",
                 "--fresh",
                 "--device",
                 str(ev.get("device", "cpu")),
                 *(["--views", view] if view else []),
             ],
-            work / "logs" / f"{name}.eval.txt",
+            home / "logs" / f"{name}.eval.txt",
             work,
             threads,
         )
-        reports[view] = json.loads((work / "eval" / name / "eval.json").read_text())
-    out = work / "eval" / row.key
+        reports[view] = json.loads((home / "eval" / name / "eval.json").read_text())
+    out = home / "eval" / row.key
     report = next(iter(reports.values()))
     vc = report["view_counts"]
     pictures = {}
@@ -551,6 +656,7 @@ def run_row(task: str, row: Row, work: Path, s: dict, mae: dict | None, threads:
         "eval_wall_s": round(eval_s, 1),
         "steps": steps,
         "epochs": epochs,
+        **({"budget_s": s["budget"]["wall_clock_s"]} if s.get("budget") else {}),
         "val_action_l1": final_val_l1(run_dir),
         "threads": threads,
         "eval_seeds": [ev["seed"], ev["seed"] + ev["episodes"] - 1],
@@ -626,10 +732,23 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
             r["val_action_l1"] = v
             mine.add(key)
 
+    epochs = {r.key: budget_epochs(task, r, s) for r in rows}  # None without a wall-clock budget
+
     def wanted(r: Row) -> str:
-        return row_settings(r.method, r.views, s, r.args)
+        return row_settings(r.method, r.views, s, r.args, epochs[r.key])
 
     todo = [r for r in rows if results["rows"].get(r.key, {}).get("settings") != wanted(r)]
+    for r in list(todo):  # a budget that gives a row its reference's epochs: that run is the row
+        ref = reference_row(task, r, s) if epochs[r.key] is not None else None
+        if ref is not None and ref["epochs"] == epochs[r.key]:
+            results["rows"][r.key] = {
+                **ref,
+                "budget_s": s["budget"]["wall_clock_s"],
+                "settings": wanted(r),
+                "reused": True,
+            }
+            mine.add(r.key)
+            todo.remove(r)
     # Longest first (MAE-Select trains two chunks and the selector; two views cost more than one):
     # with rows side by side this finishes the table soonest, and the longest row is never left last.
     todo.sort(key=lambda r: (r.views is not None, -len(r.views or ())))
@@ -669,7 +788,7 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
     def one(r: Row) -> None:
         t0 = time.perf_counter()
         say(f"  start {r.key}")
-        res = run_row(task, r, work, s, results.get("mae"), threads)
+        res = run_row(task, r, work, s, results.get("mae"), threads, epochs[r.key])
         res["settings"] = wanted(r)
         with lock:
             results["rows"][r.key] = res
@@ -756,8 +875,44 @@ def table_md(table: str, results: list[dict], cell=pct) -> list[str]:
     return lines
 
 
-def benchmarks_md(results: list[dict], charts: dict[str, Path | None]) -> str:
-    """The Markdown of every results file (``charts``: task -> its stages chart, drawn beforehand)."""
+def epochs_cell(r: dict) -> str:
+    """A wall-clock table's cell: the success with its interval, and the epochs the budget gave."""
+    return f"{pct(r)}, {r['epochs']} ep"
+
+
+def budget_md(budgets: list[dict]) -> list[str]:
+    """The equal-wall-clock tables, one per budget results file (see the module docstring)."""
+    out = []
+    for d in budgets:
+        w = d["size"]["budget"]["wall_clock_s"]
+        out += [
+            f"## {d['task']}: equal training wall-clock, {w / 60:.1f} min a row",
+            "",
+            f"Every row trained for the whole epochs nearest to {w:.0f} s at its own time per epoch in "
+            "the equal-epoch table (the same settings otherwise; two rows side by side on 2 cores), "
+            f"then was evaluated on the same seeds. Size file `bench/{d['size_file']}`; rows marked "
+            "reused are the equal-epoch run itself (the budget gave it the same epochs).",
+            "",
+        ]
+        for table in ("table1", "selection"):
+            lines = table_md(table, [d], cell=epochs_cell)
+            if lines:
+                out += [*lines, "", *table_md(table, [d], cell=stages_cell), ""]
+        out += ["| row | epochs | steps | train min | reused | command |", "|---|---|---|---|---|---|"]
+        for key, r in current(d).items():
+            out.append(
+                f"| `{key}` | {r['epochs']} | {r['steps']} | {r['train_wall_s'] / 60:.1f} | "
+                f"{'yes' if r.get('reused') else ''} | `{r['command']}` |"
+            )
+        out.append("")
+    return out
+
+
+def benchmarks_md(
+    results: list[dict], charts: dict[str, Path | None], budgets: list[dict] | None = None
+) -> str:
+    """The Markdown of every results file (``charts``: task -> its stages chart, drawn beforehand;
+    ``budgets``: equal-wall-clock results files, each its own table)."""
     out = [
         "# BENCHMARKS: the paper's comparison at CPU scale",
         "",
@@ -791,6 +946,7 @@ def benchmarks_md(results: list[dict], charts: dict[str, Path | None]) -> str:
             out += [f"## {title}", "", *lines, ""]
             out += [f"Stages reached, % of the episodes ({order}; the last is success):", ""]
             out += [*table_md(table, results, cell=stages_cell), ""]
+    out += budget_md(budgets or [])
     peers = ROOT / "bench" / "BENCHMARKS_peers.md"  # LeRobot's own ACT and DP (bench/peers/lerobot)
     if peers.exists():
         out += [peers.read_text().rstrip(), ""]
@@ -901,12 +1057,17 @@ def stages_png(d: dict) -> Path | None:
     a1.barh(y, rate, xerr=[lo, hi], color=colors, alpha=0.8, capsize=2)
     a1.set_yticks(list(y), keys, fontsize=7)
     a1.set_xlim(0, 1)
-    a1.set_xlabel(f"success over {n} episodes, 95% Wilson interval (red: the policy chooses its camera)",
-                  fontsize=7)
+    a1.set_xlabel(
+        f"success over {n} episodes, 95% Wilson interval (red: the policy chooses its camera)", fontsize=7
+    )
     width = 0.8 / len(stages)
     for i, stage in enumerate(stages):
-        a2.barh([k + (i - (len(stages) - 1) / 2) * width for k in y],
-                [rows[key]["stage_fractions"].get(stage, 0.0) for key in keys], width, label=stage)
+        a2.barh(
+            [k + (i - (len(stages) - 1) / 2) * width for k in y],
+            [rows[key]["stage_fractions"].get(stage, 0.0) for key in keys],
+            width,
+            label=stage,
+        )
     a2.set_xlim(0, 1)
     a2.set_xlabel("fraction of episodes that reached each stage", fontsize=7)
     a2.legend(fontsize=6, loc="lower right")
@@ -951,15 +1112,19 @@ def views_png(d: dict) -> Path | None:
 
 
 def write_benchmarks(path: Path) -> Path:
+    """BENCHMARKS.md from the results in RESULTS, with the wall-clock budget results of its subfolders."""
+    folder = RESULTS
     tmp = path.with_name(".BENCHMARKS.md.tmp")
-    results = [json.loads(p.read_text()) for p in sorted(RESULTS.glob("repro_*.json"))]
+    results = [json.loads(p.read_text()) for p in sorted(folder.glob("repro_*.json"))]
     results = [d for d in results if d.get("rows")]
+    budgets = [json.loads(p.read_text()) for p in sorted(folder.glob("*/repro_*.json"))]
+    budgets = [d for d in budgets if d.get("rows") and d.get("size", {}).get("budget")]
     for d in results:
         give_rows_own_settings(d)
     charts = {d["task"]: stages_png(d) for d in results}
     for d in results:
         views_png(d)
-    tmp.write_text(benchmarks_md(results, charts))
+    tmp.write_text(benchmarks_md(results, charts, budgets))
     os.replace(tmp, path)
     return path
 
@@ -975,8 +1140,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--report", action="store_true", help="only rebuild BENCHMARKS.md")
     ap.add_argument("--benchmarks", default=str(ROOT / "BENCHMARKS.md"), help="the Markdown file written")
     ap.add_argument("--size", default=None, help="the size file (default bench/repro_cpu.yaml)")
-    ap.add_argument("--results", default=None, help="folder of the results (default bench/results)")
+    ap.add_argument(
+        "--results",
+        default=None,
+        help="folder of this call's results (default bench/results); BENCHMARKS.md is still built from "
+        "bench/results, with the budget tables of its subfolders",
+    )
     a = ap.parse_args(argv)
+    report_from = RESULTS  # the report reads the main results (a --results folder is one of its parts)
     if a.size:
         if not Path(a.size).is_file():
             ap.error(f"--size {a.size}: no such file (a size file like bench/repro_cpu.yaml)")
@@ -991,6 +1162,7 @@ def main(argv: list[str] | None = None) -> int:
             a.task, a.tables.split(","), Path(a.work), a.rows.split(",") if a.rows else None, a.fresh
         )
         print(f"results: {path}")
+    RESULTS = report_from
     print(f"wrote {write_benchmarks(Path(a.benchmarks))}")
     return 0
 

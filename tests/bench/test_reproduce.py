@@ -249,3 +249,63 @@ def test_fast_view_agnostic_row_is_evaluated_on_each_camera(toy):
         assert report["views"] == [cam] and report["successes"] == ev["successes"]
     md = (toy / "B.md").read_text()
     assert "## The frozen-MV-MAE fast path" in md and "| One policy for every view [frozen MV-MAE] |" in md
+
+
+def test_equal_wall_clock_budget_reuses_trains_and_reports(toy):
+    """A size file with a wall-clock budget: each row gets the epochs that fit at its own time per
+    epoch in the equal-epoch results; a row whose epochs come out the same is reused, not retrained."""
+    ref = run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")["rows"]
+    budget_file = toy / "budget.yaml"
+
+    def budget(seconds: float) -> None:
+        budget_file.write_text(
+            yaml.safe_dump(
+                {
+                    "base": "size.yaml",
+                    "budget": {"wall_clock_s": seconds, "reference": str(toy / "results")},
+                    "subdir": "wallclock",
+                }
+            )
+        )
+
+    def call(*rows: str) -> dict:
+        args = ["--size", str(budget_file), "--results", str(toy / "results" / "wallclock")]
+        assert (
+            reproduce.main(
+                [
+                    "--work",
+                    str(toy / "work"),
+                    "--benchmarks",
+                    str(toy / "B.md"),
+                    *args,
+                    "--task",
+                    "pick_up_cup",
+                    "--rows",
+                    ",".join(rows),
+                ]
+            )
+            == 0
+        )
+        return json.loads((toy / "results" / "wallclock" / "repro_pick_up_cup.json").read_text())["rows"]
+
+    budget(ref["dp_front"]["train_wall_s"])  # exactly what its 2 epochs took: the same run
+    rows = call("dp_front")
+    assert rows["dp_front"]["reused"] and rows["dp_front"]["epochs"] == 2
+    assert rows["dp_front"]["successes"] == ref["dp_front"]["successes"]
+    assert not (toy / "work" / "pick_up_cup" / "wallclock" / "runs" / "dp_front").exists()
+
+    per_epoch = ref["mae_select"]["train_wall_s"] / 2
+    budget(0.4 * per_epoch)  # under half an epoch of MAE-Select: still one whole epoch
+    rows = call("mae_select")
+    r = rows["mae_select"]
+    assert not r.get("reused") and r["epochs"] == 1 and r["steps"] == 2 and r["budget_s"] == 0.4 * per_epoch
+    assert "--trainer.max_epochs=1" in r["command"]
+    assert (toy / "work" / "pick_up_cup" / "wallclock" / "runs" / "mae_select").is_dir()
+    assert (toy / "work" / "pick_up_cup" / "eval" / "mae_select" / "eval.json").exists()  # the reference's
+    # The report is built from the main results, with the budget folder as its own table.
+    md = (toy / "B.md").read_text()
+    assert "## Table 1" in md and "## pick_up_cup: equal training wall-clock" in md
+    assert f"{reproduce.pct(r)}, 1 ep" in md
+    # A row the reference never ran has no time per epoch: the error names it and the file.
+    with pytest.raises(SystemExit, match=r"'dp_wrist'.*repro_pick_up_cup\.json"):
+        call("dp_wrist")
