@@ -201,6 +201,20 @@ def plan(task: str, tables: list[str]) -> Plan:
                     tuple(cams),
                 )
             )
+            # The same trained on chunk t alone (lambda1 = 0): whether the paper's weight on chunk
+            # t+T, which never starts before step T, is what costs the one policy its first moves.
+            p.rows.append(
+                Row(
+                    f"{pre}mae_agnostic_t",
+                    table,
+                    "mae_select",
+                    f"One policy for every view, chunk t only{tag}",
+                    None,
+                    (*fast, *unused, f"{m}stage_two_at=1.0", f"{m}lambda1=0.0"),
+                    "select",
+                    tuple(cams),
+                )
+            )
             for key, label, opt in (
                 ("cf", "counterfactual, theta on the chosen view", (f"{m}objective=counterfactual",)),
                 (

@@ -108,7 +108,8 @@ class PolicyModule(L.LightningModule):
         state_dim, action_dim: the robot's qpos and action dimensions (checked against the data).
         normalization: of the actions: ``minmax`` (diffusion, to [-1, 1]) or ``meanstd`` (ACT); qpos is
             always min-max scaled, as in MV-MAE pretraining.
-        lambda1, lambda2: weights of L_action(t+T) and L_MAE in L_total.
+        lambda1, lambda2: weights of L_action(t+T) and L_MAE in L_total. With ``lambda1: 0`` stage one
+            does not compute chunk t+T at all (a policy for every view trained on chunk t alone).
         stage_two_at: fraction of max_epochs after which the selector trains.
         temperature, gumbel, epsilon: how a training choice is drawn from the selector's logits
             (off by default: the paper's argmax), for every objective.
@@ -469,6 +470,7 @@ class PolicyModule(L.LightningModule):
             context = self.observation(to_float(raw[arange, v_t]).unsqueeze(1), v_t[:, None], qpos, keys=keys)
             out["action"], logs = self.decoder.loss(context, qpos, actions, is_pad)
             nxt = self._next_chunk(batch)
+            choice = None
             if int(self.stage) >= 2:
                 # Steps 2-3: the objective chooses the next view and says what trains psi.
                 sel = self.objective(
@@ -479,20 +481,22 @@ class PolicyModule(L.LightningModule):
                 if sel.selector_loss is not None:
                     out["selector_loss"] = sel.selector_loss
                 out.update(self._anti_collapse(context, actions))
-            else:
+            elif self.hparams.lambda1:
                 # Stage one: a uniformly drawn next view, the selector frozen and unused.
                 choice = torch.randint(len(self.cameras), (b,), device=raw.device)
                 out["next_action"], _ = self.decoder.loss(
                     nxt.context_of(choice), nxt.qpos, nxt.actions, nxt.is_pad
                 )
-            total = out["action"] + self.hparams.lambda1 * out["next_action"]
+            total = out["action"] + self.hparams.lambda1 * out.get("next_action", 0.0)
             if "selector_loss" in out:  # trains psi only (its input is detached)
                 total = total + out["selector_loss"]
             if "usage_entropy" in out:  # maximise batch-level view entropy against collapse
                 total = total - self.hparams.entropy_weight * out["usage_entropy"]
             if "load_balance" in out:
                 total = total + self.hparams.balance_weight * out["load_balance"]
-            out["choice"] = choice.detach()
+            # (Stage one with lambda1 = 0 leaves chunk t+T out: it has no weight in L_total.)
+            if choice is not None:
+                out["choice"] = choice.detach()
         if self.hparams.lambda2:
             mae = self.observation.mae_loss(to_float(raw), qpos)
             if mae is not None:

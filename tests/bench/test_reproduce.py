@@ -219,12 +219,14 @@ def test_plan_of_the_selection_and_fast_tables():
     keys = [r.key for r in reproduce.plan("box_in_bin", ["selection", "fast"]).rows]
     assert keys == [
         "mae_agnostic",
+        "mae_agnostic_t",
         "mae_select_cf",
         "mae_select_cf_all",
         "mae_select_ctx",
         "f_mae_diffusion_top",
         "f_mae_diffusion_left",
         "f_mae_agnostic",
+        "f_mae_agnostic_t",
         "f_mae_select_cf",
         "f_mae_select_cf_all",
         "f_mae_select_ctx",
@@ -232,6 +234,7 @@ def test_plan_of_the_selection_and_fast_tables():
     rows = {r.key: r for r in reproduce.plan("box_in_bin", ["selection", "fast"]).rows}
     assert rows["mae_agnostic"].evals == ("top", "left")  # a view-agnostic policy is judged per camera
     assert "--model.init_args.stage_two_at=1.0" in rows["mae_agnostic"].args
+    assert "--model.init_args.lambda1=0.0" in rows["mae_agnostic_t"].args and rows["mae_agnostic_t"].evals
     assert set(reproduce.FAST) <= set(rows["f_mae_select_ctx"].args)
     assert not set(reproduce.FAST) & set(rows["mae_select_cf"].args)
 

@@ -48,6 +48,21 @@ def test_total_is_eq5():
     assert torch.allclose(out["total"], expected)
 
 
+def test_stage_one_without_lambda1_trains_on_chunk_t_alone():
+    """lambda1 = 0 in stage one (the one-chunk view-agnostic row of issue 18): chunk t+T has no
+    weight, so it is not computed, and every view still gets L_action(t) and L_MAE."""
+    torch.manual_seed(0)
+    module = make_module(lambda1=0.0, lambda2=1.0)
+    out = module.losses(make_batch())
+    assert "next_action" not in out and "choice" not in out
+    assert torch.allclose(out["total"], out["action"] + out["mae"])
+    grads = _grads(module, out["total"])
+    assert any(g is not None and g.abs().sum() > 0 for n, g in grads.items() if n.startswith("decoder."))
+    # With lambda1 > 0 the same batch trains on chunk t+T too.
+    torch.manual_seed(0)
+    assert "next_action" in make_module(lambda1=2.0).losses(make_batch())
+
+
 def test_stage_one_freezes_selector_and_draws_random_views():
     torch.manual_seed(0)
     module = make_module()
