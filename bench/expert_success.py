@@ -11,7 +11,6 @@ step; an episode succeeds when ``task.success()`` holds at any step. No renderin
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -21,6 +20,7 @@ from tqdm import tqdm
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from maeselect.eval.report import write_json  # noqa: E402
 from maeselect.sim.registry import TASKS, make  # noqa: E402
 
 
@@ -66,10 +66,7 @@ def main(argv: list[str] | None = None) -> int:
         out["tasks"][task_id] = row = measure(task_id, seeds)
         print(f"{task_id:>24}: {row['successes']}/{row['episodes']} ({row['seconds_per_episode']} s/episode)")
     path = Path(args.out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(out, indent=2))
-    tmp.replace(path)
+    write_json(path, out)
     return 0
 
 

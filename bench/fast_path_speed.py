@@ -11,7 +11,6 @@ steady state after one epoch. Writes ``bench/results/fast_path_speed.json``.
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import time
@@ -23,6 +22,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
 
 from policy_speed import batch_for, build, stats_for  # noqa: E402
+
+from maeselect.eval.report import write_json  # noqa: E402
 
 SIZE = [
     "--data.init_args.chunk_size=20",
@@ -79,9 +80,7 @@ def main(steps: int = 8, batch: int = 32) -> dict:
 if __name__ == "__main__":
     out = main()
     path = ROOT / "bench" / "results" / "fast_path_speed.json"
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(out, indent=1))
-    os.replace(tmp, path)
+    write_json(path, out)
     for name, r in out["rows"].items():
         print(f"{name:50s} {r['samples_per_s']:7.1f} samples/s  {r['over_paper']:.2f}x")
     print(f"wrote {path}")

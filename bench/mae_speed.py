@@ -17,13 +17,11 @@ resident set (``resource.getrusage``) and its growth over the resident set befor
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing as mp
 import os
 import platform
 import resource
 import sys
-import tempfile
 import time
 from datetime import UTC, datetime
 from pathlib import Path
@@ -143,15 +141,6 @@ def measure(
         queue.put(f"{type(e).__name__}: {e}")
 
 
-def write_json(data: dict, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(data, f, indent=2)
-        f.write("\n")
-    os.replace(tmp, path)
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--device", default="auto", help="cpu, cuda, cuda:N or auto (cuda when available)")
@@ -208,7 +197,10 @@ def main(argv: list[str] | None = None) -> int:
             f"context() {out['context_samples_per_s']:.1f}/s, {mem}, {out['params_m']} M params"
         )
     device_name = torch.cuda.get_device_name(device) if gpu else (platform.processor() or platform.machine())
+    from maeselect.eval.report import write_json
+
     write_json(
+        args.out,
         dict(
             command="python bench/mae_speed.py " + " ".join(argv if argv is not None else sys.argv[1:]),
             date=datetime.now(UTC).isoformat(timespec="seconds"),
@@ -221,7 +213,6 @@ def main(argv: list[str] | None = None) -> int:
             results=results,
             errors=errors,
         ),
-        args.out,
     )
     print(f"wrote {args.out}")
     return 1 if errors else 0

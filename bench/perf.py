@@ -44,6 +44,8 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 from policy_speed import measure  # noqa: E402
 
+from maeselect.eval.report import write_json  # noqa: E402
+
 TASK = "box_in_bin"
 CHUNK = 20
 
@@ -339,9 +341,7 @@ def main(argv: list[str] | None = None) -> int:
         }
         result["collection"]["source"] = "bench/results/sim_speed.json (python bench/sim_speed.py)"
     path = Path(args.out)
-    tmp_path = path.with_suffix(".tmp")
-    tmp_path.write_text(json.dumps(result, indent=2))
-    tmp_path.replace(path)
+    write_json(path, result)
     print(json.dumps({k: v for k, v in result.items() if k != "training_and_latency"}, indent=2))
     print(f"wrote {path}")
     return 0

@@ -32,6 +32,7 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from maeselect.eval.report import write_json  # noqa: E402
 
 METHODS = ["dp", "mae_diffusion", "mae_select"]
 PAPER_MVMAE = (
@@ -190,10 +191,7 @@ def main(argv: list[str] | None = None) -> int:
         "rows": rows,
     }
     path = Path(args.out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(out, indent=2))
-    tmp.replace(path)
+    write_json(path, out)
     print(f"wrote {path}")
     return 0
 

@@ -40,6 +40,8 @@ import torch
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+from maeselect.eval.report import write_json  # noqa: E402
+
 RESULTS = ROOT / "bench" / "results"
 HELDOUT_SEED = 900_000
 
@@ -359,9 +361,7 @@ def main(argv: list[str] | None = None) -> int:
     name = a.name or Path(a.ckpt).parts[-4]
     report["command"] = "python bench/view_oracle.py " + " ".join(argv if argv is not None else sys.argv[1:])
     out = RESULTS / f"view_oracle_{report['task']}_{name}.json"
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(json.dumps(report, indent=1))
-    os.replace(tmp, out)
+    write_json(out, report)
     picture(report, out.with_suffix(".png"))
     print(json.dumps({k: report[k] for k in ("phases", "straight_through")}, indent=1))
     print(f"wrote {out} and {out.with_suffix('.png')}")

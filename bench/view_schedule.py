@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -35,6 +34,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+from maeselect.eval.report import write_json  # noqa: E402
+
 RESULTS = ROOT / "bench" / "results"
 
 
@@ -154,9 +155,7 @@ def main(argv: list[str] | None = None) -> int:
         done["command"] = "python bench/view_schedule.py " + " ".join(
             argv if argv is not None else sys.argv[1:]
         )
-        tmp = out.with_name(f".{out.name}.tmp")
-        tmp.write_text(json.dumps(done, indent=1))
-        os.replace(tmp, out)
+        write_json(out, done)
         print(f"{spec}: {rep['successes']}/{rep['n_episodes']} {rep['ci95']}", flush=True)
     print(f"wrote {out}")
     return 0

@@ -33,23 +33,9 @@ def _run(*args: str, check: bool = True) -> subprocess.CompletedProcess:
 
 
 def _evaluate(ckpt: Path, work: Path, out: Path, *extra: str, check: bool = True):
-    return _run(
-        str(PEER_PY),
-        str(PEER / "evaluate.py"),
-        "--checkpoint",
-        str(ckpt),
-        "--task",
-        "phone_on_base",
-        "--data",
-        str(work / "data"),
-        "--out",
-        str(out),
-        "--episodes",
-        "1",
-        "--no-progress",
-        *extra,
-        check=check,
-    )
+    return _run(str(PEER_PY), str(PEER / "evaluate.py"), "--checkpoint", str(ckpt), "--task", "phone_on_base",
+                "--data", str(work / "data"), "--out", str(out), "--episodes", "1", "--no-progress", *extra,
+                check=check)
 
 
 @pytest.fixture(scope="module")
@@ -61,16 +47,8 @@ def act_checkpoint(tmp_path_factory):
 
     work = tmp_path_factory.mktemp("peer")
     # 72 px: the frame size of our CPU rows (the Diffusion row centre-crops 64 of it)
-    collect(
-        "phone_on_base",
-        work / "data",
-        episodes=2,
-        cameras=["front", "wrist"],
-        image_size=72,
-        seed=0,
-        workers=1,
-        progress=False,
-    )
+    collect("phone_on_base", work / "data", episodes=2, cameras=["front", "wrist"], image_size=72, seed=0,
+            workers=1, progress=False)
     export = export_lerobot(work / "data", work / "export", cameras=["front"], progress=False)
     _run("bash", str(PEER / "train.sh"), "act", str(export), str(work / "run"), "2")
     return work, work / "run" / "checkpoints" / "000002" / "pretrained_model"

@@ -24,27 +24,14 @@ def demos(tmp_path_factory):
     from maeselect.sim.collect import collect
 
     out = tmp_path_factory.mktemp("box_in_bin")
-    collect(
-        "box_in_bin",
-        out,
-        episodes=2,
-        cameras=["top", "left"],
-        image_size=32,
-        seed=0,
-        workers=1,
-        progress=False,
-    )
+    collect("box_in_bin", out, episodes=2, cameras=["top", "left"], image_size=32, seed=0, workers=1,
+            progress=False)
     return out
 
 
 def _peer(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [str(PEER_PY), *args],
-        capture_output=True,
-        text=True,
-        timeout=900,
-        env={"PATH": "/usr/bin:/bin", "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"},
-    )
+    return subprocess.run([str(PEER_PY), *args], capture_output=True, text=True, timeout=900,
+                          env={"PATH": "/usr/bin:/bin", "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"})
 
 
 @pytest.mark.parametrize("codec", ["av1", "h264"])
@@ -53,9 +40,8 @@ def test_lerobot_loads_our_export_and_matches_the_hdf5(demos, tmp_path, codec):
 
     out = export_lerobot(demos, tmp_path / "export", codec=codec, progress=False)
     report = tmp_path / "check.json"
-    run = _peer(
-        str(PEER / "check_export.py"), "--export", str(out), "--hdf5", str(demos), "--json", str(report)
-    )
+    run = _peer(str(PEER / "check_export.py"), "--export", str(out), "--hdf5", str(demos),
+                "--json", str(report))
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     summary = json.loads(report.read_text())
     assert summary["ok"] and summary["episodes"] == 2 and summary["frames"] == 600

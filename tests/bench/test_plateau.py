@@ -32,31 +32,16 @@ def test_first_epoch_ending_three_within_the_band():
 def test_rows_report_minutes_to_plateau_and_the_selecting_rows_metric(tmp_path):
     work, results = tmp_path / "repro", tmp_path / "results"
     runs = work / "toy" / "runs"
-    _metrics(
-        runs / "dp_left" / "version_0" / "metrics.csv",
-        [{"val/loss": v} for v in (0.5, 0.2, 0.1, 0.1, 0.102, 0.101)],
-    )
+    _metrics(runs / "dp_left" / "version_0" / "metrics.csv",
+             [{"val/loss": v} for v in (0.5, 0.2, 0.1, 0.1, 0.102, 0.101)])
     # A selecting row: val/loss jumps with the selector's cross-entropy; its action terms flatten.
-    _metrics(
-        runs / "mae_select" / "version_0" / "metrics.csv",
-        [
-            {"val/loss": a + n + (0.6 if i >= 2 else 0), "val/action": a, "val/next_action": n}
-            for i, (a, n) in enumerate([(0.3, 0.3), (0.2, 0.2), (0.1, 0.1), (0.1, 0.1), (0.1, 0.1)])
-        ],
-    )
+    _metrics(runs / "mae_select" / "version_0" / "metrics.csv",
+             [{"val/loss": a + n + (0.6 if i >= 2 else 0), "val/action": a, "val/next_action": n}
+              for i, (a, n) in enumerate([(0.3, 0.3), (0.2, 0.2), (0.1, 0.1), (0.1, 0.1), (0.1, 0.1)])])
     _metrics(runs / "short" / "version_0" / "metrics.csv", [{"val/loss": 1.0}, {"val/loss": 0.5}])
     results.mkdir()
-    (results / "repro_toy.json").write_text(
-        json.dumps(
-            {
-                "rows": {
-                    "dp_left": {"train_wall_s": 600.0},
-                    "mae_select": {"train_wall_s": 3000.0},
-                    "short": {},
-                }
-            }
-        )
-    )
+    (results / "repro_toy.json").write_text(json.dumps({"rows": {
+        "dp_left": {"train_wall_s": 600.0}, "mae_select": {"train_wall_s": 3000.0}, "short": {}}}))
     out = tmp_path / "plateau.json"
     argv = ["--work", str(work), "--results", str(results), "--out", str(out), "--minutes", "9"]
     assert plateau.main(argv) == 0

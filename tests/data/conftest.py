@@ -58,12 +58,8 @@ def write_episode(
             if key in drop:
                 continue
             image = value.ndim == 4
-            f.create_dataset(
-                key,
-                data=value,
-                compression=compression if image else None,
-                chunks=(1, *value.shape[1:]) if image and len(value) else None,
-            )
+            f.create_dataset(key, data=value, compression=compression if image else None,
+                             chunks=(1, *value.shape[1:]) if image and len(value) else None)
     return path
 
 
@@ -81,6 +77,5 @@ def episodes():
     """The writers, as a namespace: ``episodes.write_episode(...)``, ``episodes.write_dataset(...)``."""
     import types
 
-    return types.SimpleNamespace(
-        write_episode=write_episode, write_dataset=write_dataset, encoded_frames=encoded_frames
-    )
+    return types.SimpleNamespace(write_episode=write_episode, write_dataset=write_dataset,
+                                 encoded_frames=encoded_frames)

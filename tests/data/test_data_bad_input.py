@@ -14,15 +14,8 @@ T = 3
 
 
 def prepare(data_dir, **kwargs) -> ChunkDataModule:
-    args = dict(
-        data_dir=str(data_dir),
-        cameras=["top", "left"],
-        chunk_size=T,
-        image_size=16,
-        batch_size=4,
-        num_workers=0,
-        val_fraction=0.0,
-    )
+    args = dict(data_dir=str(data_dir), cameras=["top", "left"], chunk_size=T, image_size=16, batch_size=4,
+                num_workers=0, val_fraction=0.0)
     args.update(kwargs)
     dm = ChunkDataModule(**args)
     dm.prepare_data()
@@ -56,32 +49,20 @@ def bad_cases(episodes, d):
     return [
         (w(d / "no_qpos.hdf5", 1, L, drop=("observations/qpos",)), r"lacks dataset '/observations/qpos'"),
         (w(d / "no_action.hdf5", 1, L, drop=("action",)), r"lacks dataset '/action'.*expected ACT layout"),
-        (
-            w(d / "no_camera.hdf5", 1, L, cameras=("top", "front")),
-            r"lacks camera\(s\) \['left'\].*has cameras \['front', 'top'\]"
-            r".*configured with cameras \['top', 'left'\]",
-        ),
-        (
-            w(d / "mismatch.hdf5", 1, L, replace={"action": np.zeros((L - 1, 2), np.float32)}),
-            r"lengths differ \(/observations/qpos 10, /action 9, /observations/images/top 10",
-        ),
-        (
-            w(d / "nan.hdf5", 1, L, replace={"action": nan_action}),
-            r"'/action' holds NaN or inf at 1 step.*\[4\]",
-        ),
-        (
-            w(d / "inf.hdf5", 1, L, replace={"observations/qpos": inf_qpos}),
-            r"'/observations/qpos' holds NaN or inf.*\[7\]",
-        ),
+        (w(d / "no_camera.hdf5", 1, L, cameras=("top", "front")),
+         r"lacks camera\(s\) \['left'\].*has cameras \['front', 'top'\]"
+         r".*configured with cameras \['top', 'left'\]"),
+        (w(d / "mismatch.hdf5", 1, L, replace={"action": np.zeros((L - 1, 2), np.float32)}),
+         r"lengths differ \(/observations/qpos 10, /action 9, /observations/images/top 10"),
+        (w(d / "nan.hdf5", 1, L, replace={"action": nan_action}),
+         r"'/action' holds NaN or inf at 1 step.*\[4\]"),
+        (w(d / "inf.hdf5", 1, L, replace={"observations/qpos": inf_qpos}),
+         r"'/observations/qpos' holds NaN or inf.*\[7\]"),
         (w(d / "short.hdf5", 1, 2 * T - 1), r"has 5 steps; expected at least 6"),
-        (
-            w(d / "float_images.hdf5", 1, L, replace={"observations/images/top": np.zeros((L, 16, 16, 3))}),
-            r"'/observations/images/top' has shape \(10, 16, 16, 3\) and dtype float64; expected .* uint8",
-        ),
-        (
-            w(d / "dims.hdf5", 1, L, replace={"action": np.zeros((L, 5), np.float32)}),
-            r"action_dim 5; expected 3 and 2 like 2 other episode\(s\) \(e.g. episode_ok.hdf5\)",
-        ),
+        (w(d / "float_images.hdf5", 1, L, replace={"observations/images/top": np.zeros((L, 16, 16, 3))}),
+         r"'/observations/images/top' has shape \(10, 16, 16, 3\) and dtype float64; expected .* uint8"),
+        (w(d / "dims.hdf5", 1, L, replace={"action": np.zeros((L, 5), np.float32)}),
+         r"action_dim 5; expected 3 and 2 like 2 other episode\(s\) \(e.g. episode_ok.hdf5\)"),
     ]
 
 

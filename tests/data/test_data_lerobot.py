@@ -65,32 +65,16 @@ def test_fixture_written_by_lerobot_reads_as_lerobot_computed_it(fixture_copy):
 def test_datamodule_on_lerobot_data_infers_cameras_and_keeps_pairs_inside_episodes(fixture_copy, caplog):
     import logging
 
-    dm = ChunkDataModule(
-        str(fixture_copy),
-        cameras=None,
-        chunk_size=20,
-        image_size=32,
-        batch_size=8,
-        num_workers=0,
-        val_fraction=0.34,
-        cache="ram",
-    )
-    assert dm.inferred() == {
-        "format": "lerobot",
-        "cameras": ["left", "top"],
-        "state_dim": 7,
-        "action_dim": 7,
-        "episodes": 3,
-        "fps": 50,
-    }
+    dm = ChunkDataModule(str(fixture_copy), cameras=None, chunk_size=20, image_size=32, batch_size=8,
+                         num_workers=0, val_fraction=0.34, cache="ram")
+    assert dm.inferred() == {"format": "lerobot", "cameras": ["left", "top"], "state_dim": 7, "action_dim": 7,
+                             "episodes": 3, "fps": 50}
     with caplog.at_level(logging.INFO, logger="maeselect.data.datamodule"):
         dm.prepare_data()
         dm.setup("fit")
     lines = [r.getMessage() for r in caplog.records if r.getMessage().startswith("inferred from")]
-    assert lines == [
-        f"inferred from {fixture_copy}: format lerobot, cameras ['left', 'top'], state_dim 7, "
-        "action_dim 7, episodes 3"
-    ]
+    assert lines == [f"inferred from {fixture_copy}: format lerobot, cameras ['left', 'top'], state_dim 7, "
+                     "action_dim 7, episodes 3"]
     infos = dm.episode_infos
     train = [infos[i] for i in dm.train_ids]
     expected = compute_stats([i.qpos for i in train], [i.action for i in train])
@@ -103,15 +87,8 @@ def test_datamodule_on_lerobot_data_infers_cameras_and_keeps_pairs_inside_episod
         assert t + 20 <= info.length - 1  # the second chunk starts inside the same episode
     np.testing.assert_array_equal(batch["qpos"][0].numpy(), infos[batch["episode"][0]].qpos[batch["t"][0]])
     # The RAM cache and per-sample decoding (cache: none) give the same images.
-    dm2 = ChunkDataModule(
-        str(fixture_copy),
-        cameras=["top"],
-        chunk_size=20,
-        image_size=32,
-        num_workers=0,
-        val_fraction=0.34,
-        cache="none",
-    )
+    dm2 = ChunkDataModule(str(fixture_copy), cameras=["top"], chunk_size=20, image_size=32, num_workers=0,
+                          val_fraction=0.34, cache="none")
     dm2.setup("fit")
     sample = dm2.train_set[5]
     pos, t = dm.train_set.index[5]
@@ -122,14 +99,9 @@ def smooth_frames(length: int, k: int, h: int, w: int) -> np.ndarray:
     """Frames a video codec keeps well (smooth gradients) that still change visibly every step."""
     yy, xx = np.mgrid[0:h, 0:w]
     t = np.arange(length)[:, None, None]
-    frames = np.stack(
-        [
-            np.broadcast_to(40 + 3 * t + 2 * xx + 60 * k, (length, h, w)),
-            np.broadcast_to(60 + 4 * yy + 0 * t, (length, h, w)),
-            np.broadcast_to(200 - 2 * t + 0 * xx, (length, h, w)),
-        ],
-        axis=-1,
-    )
+    frames = np.stack([np.broadcast_to(40 + 3 * t + 2 * xx + 60 * k, (length, h, w)),
+                       np.broadcast_to(60 + 4 * yy + 0 * t, (length, h, w)),
+                       np.broadcast_to(200 - 2 * t + 0 * xx, (length, h, w))], axis=-1)
     return np.clip(frames, 0, 255).astype(np.uint8)
 
 
@@ -139,14 +111,9 @@ def hdf5_demos(tmp_path, episodes) -> Path:
     data.mkdir()
     for ep, length in enumerate([30, 24]):
         episodes.write_episode(
-            data / f"episode_{ep:06d}.hdf5",
-            ep,
-            length,
-            size=32,
-            replace={
-                f"observations/images/{c}": smooth_frames(length, k, 32, 32)
-                for k, c in enumerate(("top", "left"))
-            },
+            data / f"episode_{ep:06d}.hdf5", ep, length, size=32,
+            replace={f"observations/images/{c}": smooth_frames(length, k, 32, 32)
+                     for k, c in enumerate(("top", "left"))},
         )
     (data / "meta.json").write_text(json.dumps({"fps": 20, "task": "box_in_bin"}))
     return data
@@ -179,23 +146,8 @@ def test_export_cli_is_atomic_and_never_overwrites(hdf5_demos, tmp_path, episode
     import cli
 
     out = tmp_path / "exported"
-    assert (
-        cli.main(
-            [
-                "export",
-                "--format",
-                "lerobot",
-                "--data",
-                str(hdf5_demos),
-                "--out",
-                str(out),
-                "--codec",
-                "h264",
-                "--no-progress",
-            ]
-        )
-        == 0
-    )
+    assert cli.main(["export", "--format", "lerobot", "--data", str(hdf5_demos), "--out", str(out),
+                     "--codec", "h264", "--no-progress"]) == 0
     assert (out / "meta" / "info.json").is_file()
     assert cli.main(["export", "--format", "lerobot", "--data", str(hdf5_demos), "--out", str(out)]) == 1
     assert "exists" in capsys.readouterr().err
@@ -224,10 +176,8 @@ def test_damaged_lerobot_datasets_fail_naming_the_file(fixture_copy):
         table = pq.read_table(fixture_copy / EPISODES_PARQUET)
         lengths = table.column("length").to_pylist()
         lengths[1] = 299
-        pq.write_table(
-            table.set_column(table.column_names.index("length"), "length", [lengths]),
-            fixture_copy / EPISODES_PARQUET,
-        )
+        pq.write_table(table.set_column(table.column_names.index("length"), "length", [lengths]),
+                       fixture_copy / EPISODES_PARQUET)
         scan()
     shutil.copy(FIXTURE / EPISODES_PARQUET, fixture_copy / EPISODES_PARQUET)
     video = fixture_copy / "videos/observation.images.top/chunk-000/file-000.mp4"

@@ -47,17 +47,10 @@ class ContractChecker(pl.LightningModule):
 
 
 def fit(dm: ChunkDataModule, tmp_path, **trainer_kwargs) -> ContractChecker:
-    trainer = pl.Trainer(
-        accelerator="cpu",
-        max_epochs=1,
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        default_root_dir=tmp_path,
-        num_sanity_val_steps=0,
-        **trainer_kwargs,
-    )
+    trainer = pl.Trainer(accelerator="cpu", max_epochs=1, logger=False, enable_checkpointing=False,
+                         enable_progress_bar=False, enable_model_summary=False, default_root_dir=tmp_path,
+                         num_sanity_val_steps=0,
+                         **trainer_kwargs)
     # The model needs spec and stats, which exist after setup; Lightning calls both hooks again (no-ops).
     dm.prepare_data()
     dm.setup("fit")
@@ -69,16 +62,8 @@ def fit(dm: ChunkDataModule, tmp_path, **trainer_kwargs) -> ContractChecker:
 @pytest.mark.parametrize("val_fraction", [0.0, 0.5])
 def test_fit_loop_with_and_without_validation(tmp_path, episodes, val_fraction):
     data = episodes.write_dataset(tmp_path / "data", [10, 12, 9, 11])
-    dm = ChunkDataModule(
-        str(data),
-        ["top", "left"],
-        chunk_size=3,
-        image_size=16,
-        crop_size=12,
-        batch_size=4,
-        num_workers=0,
-        val_fraction=val_fraction,
-    )
+    dm = ChunkDataModule(str(data), ["top", "left"], chunk_size=3, image_size=16, crop_size=12,
+                         batch_size=4, num_workers=0, val_fraction=val_fraction)
     model = fit(dm, tmp_path, limit_train_batches=3)
     assert model.seen["train"] == 12
     if val_fraction:
@@ -89,19 +74,9 @@ def test_fit_loop_with_and_without_validation(tmp_path, episodes, val_fraction):
 
 def test_prepare_data_generates_missing_data_with_the_expert(tmp_path):
     data = tmp_path / "generated"
-    dm = ChunkDataModule(
-        str(data),
-        ["top", "left"],
-        chunk_size=20,
-        image_size=16,
-        batch_size=8,
-        num_workers=0,
-        val_fraction=0.5,
-        task="box_in_bin",
-        episodes=2,
-        collect_seed=3,
-        collect_workers=1,
-    )
+    dm = ChunkDataModule(str(data), ["top", "left"], chunk_size=20, image_size=16, batch_size=8,
+                         num_workers=0, val_fraction=0.5, task="box_in_bin", episodes=2, collect_seed=3,
+                         collect_workers=1)
     model = fit(dm, tmp_path, limit_train_batches=2, limit_val_batches=1)
     files = sorted(p.name for p in data.glob("*.hdf5"))
     assert files == ["episode_000003.hdf5", "episode_000004.hdf5"]
@@ -113,9 +88,8 @@ def test_prepare_data_generates_missing_data_with_the_expert(tmp_path):
     assert (data / "stats.json").exists()
     # A second module finds the data and does not collect again.
     before = {p: p.stat().st_mtime_ns for p in data.glob("*.hdf5")}
-    again = ChunkDataModule(
-        str(data), ["top", "left"], chunk_size=20, image_size=16, task="box_in_bin", num_workers=0
-    )
+    again = ChunkDataModule(str(data), ["top", "left"], chunk_size=20, image_size=16, task="box_in_bin",
+                            num_workers=0)
     again.prepare_data()
     assert before == {p: p.stat().st_mtime_ns for p in data.glob("*.hdf5")}
 

@@ -14,16 +14,8 @@ LENGTHS = [9, 12, 8, 10, 11]
 
 
 def make_dm(data_dir, **kwargs) -> ChunkDataModule:
-    args = dict(
-        data_dir=str(data_dir),
-        cameras=["top", "left"],
-        chunk_size=T,
-        image_size=16,
-        batch_size=7,
-        num_workers=0,
-        val_fraction=0.4,
-        split_seed=0,
-    )
+    args = dict(data_dir=str(data_dir), cameras=["top", "left"], chunk_size=T, image_size=16, batch_size=7,
+                num_workers=0, val_fraction=0.4, split_seed=0)
     args.update(kwargs)
     dm = ChunkDataModule(**args)
     dm.prepare_data()

@@ -52,11 +52,8 @@ def episode_specs(draw, state_dim: int, action_dim: int):
             shape = draw(st.sampled_from([(16, 16, 1), (16, 16, 4), (16, 16), (0, 16, 3), (16, 16, 3)]))
             spec["image"]["left"] = (shape, draw(st.sampled_from(["uint8", "float32", "uint16"])))
         elif kind == "nan" and length:
-            spec["nan"] = (
-                draw(st.sampled_from(["qpos", "action"])),
-                draw(st.integers(0, length - 1)),
-                draw(st.sampled_from([np.nan, np.inf, -np.inf])),
-            )
+            spec["nan"] = (draw(st.sampled_from(["qpos", "action"])), draw(st.integers(0, length - 1)),
+                           draw(st.sampled_from([np.nan, np.inf, -np.inf])))
         elif kind == "missing":
             spec["missing"] = draw(st.sampled_from(["observations/qpos", "action", "observations/images"]))
     return spec
@@ -120,18 +117,8 @@ def test_any_episode_files_give_a_correct_batch_or_a_clear_error(
         paths = [Path(tmp) / f"episode_{i:06d}.hdf5" for i in range(n_episodes)]
         qpos = [write(p, s, rng) for p, s in zip(paths, specs, strict=True)]
         valid = [is_valid(s, 2 * chunk_size) for s in specs]
-        dm = ChunkDataModule(
-            tmp,
-            CAMERAS,
-            chunk_size=chunk_size,
-            image_size=8,
-            crop_size=crop_size,
-            batch_size=4,
-            num_workers=0,
-            val_fraction=0.0,
-            pairs=pairs,
-            cache=cache,
-        )
+        dm = ChunkDataModule(tmp, CAMERAS, chunk_size=chunk_size, image_size=8, crop_size=crop_size,
+                             batch_size=4, num_workers=0, val_fraction=0.0, pairs=pairs, cache=cache)
         event("bad input" if not all(valid) else "valid input")
         if not all(valid):
             try:
@@ -193,19 +180,9 @@ def test_cache_and_disk_reads_agree_for_any_shapes(
                     f[f"observations/images/{cam}"] = rng.integers(0, 256, (n, h, w, 3), dtype=np.uint8)
         sets = {}
         for cache in ("ram", "none"):
-            dm = ChunkDataModule(
-                tmp,
-                cameras,
-                chunk_size=chunk_size,
-                image_size=image_size,
-                crop_size=crop_size,
-                num_workers=0,
-                val_fraction=0.0,
-                pairs=pairs,
-                cache=cache,
-                random_crop=False,
-                square_crop=square_crop,
-            )
+            dm = ChunkDataModule(tmp, cameras, chunk_size=chunk_size, image_size=image_size,
+                                 crop_size=crop_size, num_workers=0, val_fraction=0.0, pairs=pairs,
+                                 cache=cache, random_crop=False, square_crop=square_crop)
             dm.prepare_data()
             dm.setup("fit")
             sets[cache] = [dm.train_set[i] for i in range(len(dm.train_set))]

@@ -18,16 +18,8 @@ LENGTHS = [9, 12, 8, 10, 11, 13]
 
 
 def make_dm(data_dir, **kwargs) -> ChunkDataModule:
-    args = dict(
-        data_dir=str(data_dir),
-        cameras=["top", "left"],
-        chunk_size=4,
-        image_size=16,
-        batch_size=8,
-        num_workers=0,
-        val_fraction=0.34,
-        split_seed=0,
-    )
+    args = dict(data_dir=str(data_dir), cameras=["top", "left"], chunk_size=4, image_size=16, batch_size=8,
+                num_workers=0, val_fraction=0.34, split_seed=0)
     args.update(kwargs)
     dm = ChunkDataModule(**args)
     dm.prepare_data()
@@ -124,24 +116,12 @@ def rig_frames(length: int) -> np.ndarray:
 @pytest.mark.parametrize("square_crop", [True, False])
 def test_rig_frames_are_fitted_to_image_size(tmp_path, episodes, square_crop):
     frames = rig_frames(6)
-    episodes.write_episode(
-        tmp_path / "episode_000000.hdf5",
-        0,
-        6,
-        cameras=("cam_high",),
-        replace={"observations/images/cam_high": frames},
-    )
+    episodes.write_episode(tmp_path / "episode_000000.hdf5", 0, 6, cameras=("cam_high",),
+                           replace={"observations/images/cam_high": frames})
     got = {}
     for cache in ("ram", "none"):
-        dm = make_dm(
-            tmp_path,
-            cameras=["cam_high"],
-            chunk_size=2,
-            image_size=24,
-            val_fraction=0,
-            square_crop=square_crop,
-            cache=cache,
-        )
+        dm = make_dm(tmp_path, cameras=["cam_high"], chunk_size=2, image_size=24, val_fraction=0,
+                     square_crop=square_crop, cache=cache)
         images = next(iter(dm.train_dataloader()))["images"]
         assert images.shape[1:] == (1, 3, 24, 24) and images.dtype == torch.uint8
         got[cache] = images
@@ -168,16 +148,8 @@ def test_fit_frames_keeps_matching_frames_and_resizes_others():
 def test_spec_comes_from_files_and_meta(tmp_path, episodes):
     episodes.write_dataset(tmp_path, [10, 10, 10])
     dm = make_dm(tmp_path, crop_size=12)
-    assert dm.spec == {
-        "task": None,
-        "cameras": ["top", "left"],
-        "chunk_size": 4,
-        "image_size": 16,
-        "crop_size": 12,
-        "state_dim": 3,
-        "action_dim": 2,
-        "fps": 50,
-    }
+    assert dm.spec == {"task": None, "cameras": ["top", "left"], "chunk_size": 4, "image_size": 16,
+                       "crop_size": 12, "state_dim": 3, "action_dim": 2, "fps": 50}
     (tmp_path / "meta.json").write_text(json.dumps({"task": "insertion", "fps": 25}))
     dm = make_dm(tmp_path, task="insertion")
     assert dm.spec["task"] == "insertion" and dm.spec["fps"] == 25 and dm.spec["crop_size"] == 16

@@ -12,16 +12,8 @@ B, D, S, A, T = 6, 16, 3, 2, 8
 
 TINY = {
     "diffusion": dict(hidden_dim=32, layers=2, heads=4, dropout=0.0),
-    "act": dict(
-        hidden_dim=32,
-        heads=4,
-        encoder_layers=1,
-        memory_layers=1,
-        layers=2,
-        ffn_dim=64,
-        dropout=0.0,
-        latent_dim=4,
-    ),
+    "act": dict(hidden_dim=32, heads=4, encoder_layers=1, memory_layers=1, layers=2, ffn_dim=64,
+                dropout=0.0, latent_dim=4),
 }
 # (learning rate, steps) that overfit a single batch on this machine's 2 cores in a few seconds.
 OVERFIT = {"diffusion": (1e-3, 60), "act": (1e-3, 80)}

@@ -133,8 +133,8 @@ def perturb(model: nn.Module, seed: int) -> None:
 def test_ema_decay_schedule_is_diffusion_policys():
     ema = EMA(small_model())
     assert ema.decay(0) == 0.0 and ema.decay(1) == 0.0
-    assert ema.decay(2) == pytest.approx(1 - 2**-0.75)
-    assert ema.decay(10) == pytest.approx(1 - 10**-0.75)
+    assert ema.decay(2) == pytest.approx(1 - 2 ** -0.75)
+    assert ema.decay(10) == pytest.approx(1 - 10 ** -0.75)
     assert ema.decay(10**9) == 0.9999
 
 
@@ -147,7 +147,7 @@ def test_ema_update_matches_closed_form():
     torch.testing.assert_close(ema.get_buffer("0-weight"), model[0].weight)
     old = {n: ema.get_buffer(n.replace(".", "-")).clone() for n, _ in model.named_parameters()}
     perturb(model, 5)
-    decay = 1 - 2**-0.75
+    decay = 1 - 2 ** -0.75
     assert ema.decay() == pytest.approx(decay)
     ema.update(model)
     assert int(ema.num_updates) == 3

@@ -43,17 +43,8 @@ def _argv(tmp_path: Path, data: Path, experiment: Path, *extra: str) -> list[str
     overlay.write_text(DATA_ONLY.format(data=data))
     short = tmp_path / "short.yaml"
     short.write_text(SHORT.format(root=tmp_path / "run"))
-    return [
-        "--config",
-        str(experiment),
-        "--config",
-        str(CONFIGS / "cpu.yaml"),
-        "--config",
-        str(overlay),
-        "--config",
-        str(short),
-        *extra,
-    ]
+    return ["--config", str(experiment), "--config", str(CONFIGS / "cpu.yaml"),
+            "--config", str(overlay), "--config", str(short), *extra]
 
 
 def test_lerobot_written_dataset_trains_mae_select_with_only_data_options(lerobot_data, tmp_path, caplog):
@@ -65,10 +56,8 @@ def test_lerobot_written_dataset_trains_mae_select_with_only_data_options(lerobo
     assert dm.spec["cameras"] == ["left", "top"] == list(model.cameras)
     assert dm.cache_mode == "ram" and len(dm.episode_infos) == 3
     lines = [r.getMessage() for r in caplog.records if r.getMessage().startswith("inferred from")]
-    assert lines == [
-        f"inferred from {lerobot_data}: format lerobot, cameras ['left', 'top'], "
-        "state_dim 7, action_dim 7, episodes 3"
-    ]
+    assert lines == [f"inferred from {lerobot_data}: format lerobot, cameras ['left', 'top'], "
+                     "state_dim 7, action_dim 7, episodes 3"]
     assert (tmp_path / "run" / "checkpoints").is_dir() or list((tmp_path / "run").rglob("*.ckpt"))
 
 
@@ -83,18 +72,11 @@ def test_the_config_of_another_robot_fits_the_data_with_only_data_options(lerobo
 
 def test_mv_mae_pretraining_reads_its_state_dim_from_the_data(lerobot_data, tmp_path):
     overlay = tmp_path / "my_data.yaml"
-    overlay.write_text(
-        f"data:\n  init_args: {{data_dir: {lerobot_data}, task: null, cameras: null, episodes: null}}\n"
-    )
+    overlay.write_text(f"data:\n  init_args: {{data_dir: {lerobot_data}, task: null, cameras: null, "
+                       "episodes: null}\n")
     mae = CONFIGS / "mae"
-    argv = [
-        "--config",
-        str(mae / "insertion.yaml"),
-        "--config",
-        str(mae / "cpu.yaml"),
-        "--config",
-        str(overlay),
-    ]
+    argv = ["--config", str(mae / "insertion.yaml"), "--config", str(mae / "cpu.yaml"),
+            "--config", str(overlay)]
     cli = build_cli(argv, run=False)
     assert cli.model.mae.state_dim == 7
 

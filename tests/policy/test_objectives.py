@@ -149,10 +149,8 @@ def test_context_cache_computes_each_frame_once_and_gives_the_same_contexts():
 def _pretraining_file(path, mae, cameras):
     """A pretraining checkpoint in the format maeselect.pretrain writes (its mvmae entry and weights)."""
     torch.save(
-        {
-            "mvmae": {"config": dict(mae.config), "cameras": cameras},
-            "state_dict": {f"mae.{k}": v for k, v in mae.state_dict().items()},
-        },
+        {"mvmae": {"config": dict(mae.config), "cameras": cameras},
+         "state_dict": {f"mae.{k}": v for k, v in mae.state_dict().items()}},
         path,
     )
     return str(path)

@@ -30,16 +30,8 @@ def bin40(tmp_path_factory) -> Path:
     from maeselect.sim.collect import collect
 
     out = tmp_path_factory.mktemp("bin40")
-    collect(
-        "box_in_bin",
-        out,
-        episodes=3,
-        cameras=["top", "left"],
-        image_size=FRAME,
-        seed=0,
-        workers=1,
-        progress=False,
-    )
+    collect("box_in_bin", out, episodes=3, cameras=["top", "left"], image_size=FRAME, seed=0, workers=1,
+            progress=False)
     return out
 
 

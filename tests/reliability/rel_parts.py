@@ -29,15 +29,13 @@ class StepLosses(L.Callback):
 
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
         loss = outputs["loss"] if isinstance(outputs, dict) else outputs
-        self.steps.append(
-            {
-                "step": int(trainer.global_step),
-                "epoch": int(trainer.current_epoch),
-                "loss": float(loss),
-                "lr": float(trainer.optimizers[0].param_groups[0]["lr"]),
-                "stage": int(getattr(pl_module, "stage", torch.tensor(0))),
-            }
-        )
+        self.steps.append({
+            "step": int(trainer.global_step),
+            "epoch": int(trainer.current_epoch),
+            "loss": float(loss),
+            "lr": float(trainer.optimizers[0].param_groups[0]["lr"]),
+            "stage": int(getattr(pl_module, "stage", torch.tensor(0))),
+        })
 
     def _write(self, trainer) -> None:
         self.out.mkdir(parents=True, exist_ok=True)
@@ -62,11 +60,8 @@ class RankProbe(L.Callback):
 
     @staticmethod
     def _digests(pl_module) -> dict[str, str]:
-        return {
-            name: digest(module.parameters())
-            for name, module in pl_module.named_children()
-            if any(True for _ in module.parameters())
-        }
+        return {name: digest(module.parameters()) for name, module in pl_module.named_children()
+                if any(True for _ in module.parameters())}
 
     def on_train_start(self, trainer, pl_module) -> None:
         self.at_start = self._digests(pl_module)
@@ -99,17 +94,8 @@ class RankProbe(L.Callback):
 # -- tiny parts ------------------------------------------------------------------------------------
 FRAME, CROP, CHUNK = 40, 32, 20
 CAMERAS = ["top", "left"]
-TINY_MAE = dict(
-    patch_size=8,
-    embed_dim=32,
-    depth=1,
-    num_heads=2,
-    decoder_embed_dim=32,
-    decoder_depth=1,
-    decoder_num_heads=2,
-    mask_ratio=0.75,
-    masked_views=1,
-)
+TINY_MAE = dict(patch_size=8, embed_dim=32, depth=1, num_heads=2, decoder_embed_dim=32, decoder_depth=1,
+                decoder_num_heads=2, mask_ratio=0.75, masked_views=1)
 
 
 def tiny_policy_module(decoder: str = "diffusion", select: bool = True, **kw):
@@ -123,34 +109,16 @@ def tiny_policy_module(decoder: str = "diffusion", select: bool = True, **kw):
 
     decoders = {
         # dropout on: resume must also restore the RNG that dropout draws from
-        "diffusion": functools.partial(
-            DiffusionDecoder, hidden_dim=32, layers=1, heads=2, dropout=0.1, num_inference_steps=2
-        ),
-        "act": functools.partial(
-            ACTDecoder,
-            hidden_dim=32,
-            heads=2,
-            encoder_layers=1,
-            memory_layers=1,
-            layers=1,
-            ffn_dim=64,
-            dropout=0.1,
-        ),
+        "diffusion": functools.partial(DiffusionDecoder, hidden_dim=32, layers=1, heads=2, dropout=0.1,
+                                       num_inference_steps=2),
+        "act": functools.partial(ACTDecoder, hidden_dim=32, heads=2, encoder_layers=1, memory_layers=1,
+                                 layers=1, ffn_dim=64, dropout=0.1),
     }
     options = dict(
-        decoder=decoders[decoder],
-        observation="mae_context",
-        mvmae=TINY_MAE,
+        decoder=decoders[decoder], observation="mae_context", mvmae=TINY_MAE,
         selector=functools.partial(ViewSelector, hidden=32, depth=1, heads=2) if select else None,
-        cameras=CAMERAS,
-        chunk_size=CHUNK,
-        image_size=CROP,
-        frame_size=FRAME,
-        task="box_in_bin",
-        state_dim=7,
-        action_dim=7,
-        warmup_steps=2,
-        lr=1e-3,
+        cameras=CAMERAS, chunk_size=CHUNK, image_size=CROP, frame_size=FRAME, task="box_in_bin",
+        state_dim=7, action_dim=7, warmup_steps=2, lr=1e-3,
         normalization="minmax" if decoder == "diffusion" else "meanstd",
     )
     options.update(kw)
@@ -160,33 +128,15 @@ def tiny_policy_module(decoder: str = "diffusion", select: bool = True, **kw):
 def datamodule(data_dir, **kw):
     from maeselect.data import ChunkDataModule
 
-    options = dict(
-        cameras=CAMERAS,
-        chunk_size=CHUNK,
-        image_size=FRAME,
-        crop_size=CROP,
-        batch_size=8,
-        num_workers=0,
-        val_fraction=0.34,
-        pairs=True,
-        task="box_in_bin",
-    )
+    options = dict(cameras=CAMERAS, chunk_size=CHUNK, image_size=FRAME, crop_size=CROP, batch_size=8,
+                   num_workers=0, val_fraction=0.34, pairs=True, task="box_in_bin")
     options.update(kw)
     return ChunkDataModule(str(data_dir), **options)
 
 
 def trainer(root, epochs: int, callbacks=(), **kw) -> L.Trainer:
-    options = dict(
-        max_epochs=epochs,
-        limit_train_batches=3,
-        limit_val_batches=1,
-        logger=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        default_root_dir=str(root),
-        num_sanity_val_steps=0,
-        accelerator="cpu",
-        devices=1,
-    )
+    options = dict(max_epochs=epochs, limit_train_batches=3, limit_val_batches=1, logger=False,
+                   enable_progress_bar=False, enable_model_summary=False, default_root_dir=str(root),
+                   num_sanity_val_steps=0, accelerator="cpu", devices=1)
     options.update(kw)
     return L.Trainer(callbacks=list(callbacks), **options)

@@ -52,12 +52,8 @@ data:
 
 
 def run_fit(root: Path, configs: list[Path], *args: str) -> subprocess.CompletedProcess:
-    env = dict(
-        os.environ,
-        PYTHONPATH=os.pathsep.join([str(Path(__file__).parent), str(ROOT)]),
-        OMP_NUM_THREADS="1",
-        WANDB_MODE="offline",
-    )
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(Path(__file__).parent), str(ROOT)]),
+               OMP_NUM_THREADS="1", WANDB_MODE="offline")
     cmd = [sys.executable, str(ROOT / "cli.py"), "fit"]
     for c in configs:
         cmd += ["--config", str(c)]
@@ -89,14 +85,10 @@ def metrics(root: Path) -> list[dict]:
 
 def test_ddp_two_processes_train_mae_select_through_the_stage_switch(bin40, tmp_path):
     callbacks = [
-        {
-            "class_path": "lightning.pytorch.callbacks.ModelCheckpoint",
-            "init_args": {"dirpath": str(tmp_path / "ck"), "save_last": True, "every_n_epochs": 1},
-        },
-        {
-            "class_path": "maeselect.eval.callback.EvalCallback",
-            "init_args": {"every_n_epochs": 2, "episodes": 1, "out_dir": str(tmp_path / "eval")},
-        },
+        {"class_path": "lightning.pytorch.callbacks.ModelCheckpoint",
+         "init_args": {"dirpath": str(tmp_path / "ck"), "save_last": True, "every_n_epochs": 1}},
+        {"class_path": "maeselect.eval.callback.EvalCallback",
+         "init_args": {"every_n_epochs": 2, "episodes": 1, "out_dir": str(tmp_path / "eval")}},
         {"class_path": "rel_parts.RankProbe", "init_args": {"out": str(tmp_path)}},
         {"class_path": "rel_parts.StepLosses", "init_args": {"out": str(tmp_path)}},
     ]
@@ -127,16 +119,12 @@ def test_ddp_two_processes_train_mae_select_through_the_stage_switch(bin40, tmp_
 
 def test_ddp_two_processes_pretrain_the_mv_mae(bin40, tmp_path):
     callbacks = [
-        {
-            "class_path": "lightning.pytorch.callbacks.ModelCheckpoint",
-            "init_args": {"dirpath": str(tmp_path / "ck"), "save_last": True},
-        },
+        {"class_path": "lightning.pytorch.callbacks.ModelCheckpoint",
+         "init_args": {"dirpath": str(tmp_path / "ck"), "save_last": True}},
         {"class_path": "rel_parts.RankProbe", "init_args": {"out": str(tmp_path)}},
     ]
-    extra = (
-        f"model:\n  init_args:\n    image_log_every_n_epochs: 1\n"
-        f"    mae:\n      init_args: {{image_size: {CROP}}}\n"
-    )
+    extra = (f"model:\n  init_args:\n    image_log_every_n_epochs: 1\n"
+             f"    mae:\n      init_args: {{image_size: {CROP}}}\n")
     cfg = overlay(tmp_path, bin40, callbacks, extra)
     run_fit(tmp_path, [CONFIGS / "mae" / "box_in_bin.yaml", CONFIGS / "mae" / "cpu.yaml", cfg])
     rank0, rank1 = probes(tmp_path)

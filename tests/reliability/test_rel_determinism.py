@@ -73,21 +73,12 @@ def test_same_seed_same_first_epoch_losses(experiment, bin40, tmp_path):
 def test_same_checkpoint_same_episodes(policy_ckpt, tmp_path, capsys):
     runs = []
     for name in ("a", "b"):
-        argv = [
-            "eval",
-            "--ckpt_path",
-            str(policy_ckpt),
-            "--episodes",
-            "2",
-            "--out",
-            str(tmp_path / name),
-            "--no-progress",
-        ]
+        argv = ["eval", "--ckpt_path", str(policy_ckpt), "--episodes", "2", "--out", str(tmp_path / name),
+                "--no-progress"]
         assert cli.main(argv) == 0, capsys.readouterr().err
         report = json.loads((tmp_path / name / "eval.json").read_text())
-        runs.append(
-            [{k: v for k, v in e.items() if k not in ("wall_time_s", "timing")} for e in report["episodes"]]
-        )
+        runs.append([{k: v for k, v in e.items() if k not in ("wall_time_s", "timing")}
+                     for e in report["episodes"]])
     assert runs[0] == runs[1]
     assert [e["seed"] for e in runs[0]] == [100000, 100001]
     assert all(len(v) == 1 for e in runs[0] for v in e["views"])  # MAE-Select: one camera a chunk

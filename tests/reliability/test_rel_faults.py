@@ -61,20 +61,13 @@ def test_evaluation_sigkilled_mid_run_keeps_its_episodes_and_a_rerun_resumes(tin
     reference = json.loads((tmp_path / "reference" / "eval.json").read_text())
 
     out = tmp_path / "killed"
-    code = (
-        f"import sys; sys.path.insert(0, {str(SIM_TESTS)!r}); sys.path.insert(0, {str(ROOT)!r})\n"
-        "from maeselect.sim import registry\n"
-        "registry.TASKS['tiny'] = 'tiny_task:TinyTask'\n"
-        "import cli\n"
-        "sys.exit(cli.main(sys.argv[1:]))\n"
-    )
-    proc = subprocess.Popen(
-        [sys.executable, "-c", code, *args, "--out", str(out)],
-        cwd=tmp_path,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    code = (f"import sys; sys.path.insert(0, {str(SIM_TESTS)!r}); sys.path.insert(0, {str(ROOT)!r})\n"
+            "from maeselect.sim import registry\n"
+            "registry.TASKS['tiny'] = 'tiny_task:TinyTask'\n"
+            "import cli\n"
+            "sys.exit(cli.main(sys.argv[1:]))\n")
+    proc = subprocess.Popen([sys.executable, "-c", code, *args, "--out", str(out)], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     jsonl = out / "episodes.jsonl"
     t0 = time.monotonic()
     while not (jsonl.is_file() and len(jsonl_records(jsonl)) >= 3):
@@ -103,9 +96,8 @@ def test_evaluation_sigkilled_mid_run_keeps_its_episodes_and_a_rerun_resumes(tin
 def test_evaluation_into_an_unwritable_folder_fails_before_any_episode(tiny, tmp_path, capsys):
     blocker = tmp_path / "a_file"
     blocker.write_text("")
-    rc = cli.main(
-        ["eval", "--expert", tiny, "--episodes", "1", "--out", str(blocker / "ev"), "--no-progress"]
-    )
+    rc = cli.main(["eval", "--expert", tiny, "--episodes", "1", "--out", str(blocker / "ev"),
+                   "--no-progress"])
     err = capsys.readouterr().err
     assert rc == 2 and f"output folder {blocker / 'ev'} is not writable" in err and "Traceback" not in err
 
@@ -120,27 +112,15 @@ def edited_checkpoint(src: Path, dst: Path, edit) -> Path:
 
 def test_eval_refuses_a_checkpoint_of_another_task_or_camera_set(policy_ckpt, tmp_path, capsys):
     def run(*extra: str) -> str:
-        rc = cli.main(
-            [
-                "eval",
-                "--ckpt_path",
-                str(ckpt),
-                "--episodes",
-                "1",
-                "--out",
-                str(tmp_path / "ev"),
-                "--no-progress",
-                *extra,
-            ]
-        )
+        rc = cli.main(["eval", "--ckpt_path", str(ckpt), "--episodes", "1", "--out", str(tmp_path / "ev"),
+                       "--no-progress", *extra])
         err = capsys.readouterr().err
         assert rc == 2 and "Traceback" not in err, err
         return err
 
     ckpt = policy_ckpt
     assert "was trained on task 'box_in_bin'; it cannot be evaluated on 'box_in_cabinet'" in run(
-        "--task", "box_in_cabinet"
-    )
+        "--task", "box_in_cabinet")
     valid = "valid --views: ['select', 'top', 'left']"
     assert f"--views: camera(s) ['front'] unknown to the policy; {valid}" in run("--views", "front")
 
@@ -151,8 +131,7 @@ def test_eval_refuses_a_checkpoint_of_another_task_or_camera_set(policy_ckpt, tm
     ckpt = edited_checkpoint(policy_ckpt, tmp_path / "rig.ckpt", real_robot)
     assert "names no task; pass --task" in run()
     assert "the policy's cameras ['cam_high', 'cam_low'] are not cameras of task 'box_in_bin'" in run(
-        "--task", "box_in_bin"
-    )
+        "--task", "box_in_bin")
     assert not (tmp_path / "ev" / "episodes.jsonl").exists()
 
 
@@ -161,15 +140,13 @@ def test_checkpoint_without_normalisation_statistics_is_refused(policy_ckpt, bin
         ckpt["state_dict"]["normalizer.fitted"] = torch.tensor(False)
 
     ckpt = edited_checkpoint(policy_ckpt, tmp_path / "nostats.ckpt", drop_stats)
-    rc = cli.main(
-        ["eval", "--ckpt_path", str(ckpt), "--episodes", "1", "--out", str(tmp_path / "ev"), "--no-progress"]
-    )
+    rc = cli.main(["eval", "--ckpt_path", str(ckpt), "--episodes", "1", "--out", str(tmp_path / "ev"),
+                   "--no-progress"])
     assert rc == 2 and "carries no normalisation statistics" in capsys.readouterr().err
     steps = StepLosses(str(tmp_path))
     with pytest.raises(CheckpointError, match=f"checkpoint {ckpt} carries no normalisation statistics"):
-        trainer(tmp_path, 2, [steps]).fit(
-            tiny_policy_module(), datamodule(bin40), ckpt_path=ckpt, weights_only=False
-        )
+        trainer(tmp_path, 2, [steps]).fit(tiny_policy_module(), datamodule(bin40), ckpt_path=ckpt,
+                                          weights_only=False)
     assert steps.steps == []  # refused before any training step
 
 
@@ -178,38 +155,21 @@ def test_checkpoint_without_normalisation_statistics_is_refused(policy_ckpt, bin
     [
         ("decoder", {"decoder": "act"}, {}, "decoder: checkpoint 'DiffusionDecoder', this run 'ACTDecoder'"),
         # The view order is the meaning of the view embeddings: the same cameras swapped are another policy.
-        (
-            "cameras",
-            {"cameras": ["left", "top"]},
-            {"cameras": ["left", "top"]},
-            "cameras: checkpoint ['top', 'left'], this run ['left', 'top']",
-        ),
-        (
-            "task",
-            {"task": "box_in_cabinet"},
-            {"task": None},
-            "task: checkpoint 'box_in_bin', this run 'box_in_cabinet'",
-        ),
-        (
-            "selector",
-            {"select": False, "views": ["top"]},
-            {},
-            "selector: checkpoint 'ViewSelector', this run None",
-        ),
+        ("cameras", {"cameras": ["left", "top"]}, {"cameras": ["left", "top"]},
+         "cameras: checkpoint ['top', 'left'], this run ['left', 'top']"),
+        ("task", {"task": "box_in_cabinet"}, {"task": None},
+         "task: checkpoint 'box_in_bin', this run 'box_in_cabinet'"),
+        ("selector", {"select": False, "views": ["top"]}, {},
+         "selector: checkpoint 'ViewSelector', this run None"),
         ("chunk", {"chunk_size": 10}, {"chunk_size": 10}, "chunk_size: checkpoint 20, this run 10"),
     ],
 )
-def test_resuming_into_another_configuration_is_refused(
-    change, module_kw, data_kw, message, policy_ckpt, bin40, tmp_path
-):
+def test_resuming_into_another_configuration_is_refused(change, module_kw, data_kw, message, policy_ckpt,
+                                                        bin40, tmp_path):
     steps = StepLosses(str(tmp_path))
     with pytest.raises(CheckpointError) as e:
-        trainer(tmp_path, 2, [steps]).fit(
-            tiny_policy_module(**module_kw),
-            datamodule(bin40, **data_kw),
-            ckpt_path=policy_ckpt,
-            weights_only=False,
-        )
+        trainer(tmp_path, 2, [steps]).fit(tiny_policy_module(**module_kw), datamodule(bin40, **data_kw),
+                                          ckpt_path=policy_ckpt, weights_only=False)
     assert message in str(e.value) and str(policy_ckpt) in str(e.value)
     assert steps.steps == []
 
@@ -226,17 +186,8 @@ trainer:
 data:
   init_args: {{data_dir: {data_dir}, image_size: {FRAME}, crop_size: {CROP}, batch_size: 8}}
 {overlay}""")
-    argv = [
-        "fit",
-        "--config",
-        str(CONFIGS / "box_in_bin_mae_select.yaml"),
-        "--config",
-        str(CONFIGS / "cpu.yaml"),
-        "--config",
-        str(cfg),
-        "--trainer.logger=false",
-        *args,
-    ]
+    argv = ["fit", "--config", str(CONFIGS / "box_in_bin_mae_select.yaml"),
+            "--config", str(CONFIGS / "cpu.yaml"), "--config", str(cfg), "--trainer.logger=false", *args]
     return build_cli(argv)
 
 
@@ -248,30 +199,19 @@ def test_training_into_an_unwritable_folder_fails_before_any_step(where, bin40, 
     steps = {"class_path": "rel_parts.StepLosses", "init_args": {"out": str(tmp_path / "steps")}}
     callbacks = {
         "default_root_dir": [steps],
-        "checkpoint": [
-            steps,
-            {"class_path": "lightning.pytorch.callbacks.ModelCheckpoint", "init_args": {"dirpath": str(bad)}},
-        ],
-        "eval": [
-            steps,
-            {"class_path": "maeselect.eval.callback.EvalCallback", "init_args": {"out_dir": str(bad)}},
-        ],
+        "checkpoint": [steps, {"class_path": "lightning.pytorch.callbacks.ModelCheckpoint",
+                               "init_args": {"dirpath": str(bad)}}],
+        "eval": [steps, {"class_path": "maeselect.eval.callback.EvalCallback",
+                         "init_args": {"out_dir": str(bad)}}],
         "logger": [steps],
     }[where]
     overlay = "trainer:\n  callbacks:\n" + "".join(f"  - {json.dumps(cb)}\n" for cb in callbacks)
-    args = {
-        "default_root_dir": [f"--trainer.default_root_dir={bad}"],
-        "logger": [
-            "--trainer.logger=lightning.pytorch.loggers.CSVLogger",
-            f"--trainer.logger.save_dir={bad}",
-        ],
-    }.get(where, [f"--trainer.default_root_dir={tmp_path / 'ok'}"])
-    what = {
-        "default_root_dir": "trainer.default_root_dir",
-        "checkpoint": "ModelCheckpoint dirpath",
-        "eval": "EvalCallback out_dir",
-        "logger": "CSVLogger save_dir",
-    }[where]
+    args = {"default_root_dir": [f"--trainer.default_root_dir={bad}"],
+            "logger": ["--trainer.logger=lightning.pytorch.loggers.CSVLogger",
+                       f"--trainer.logger.save_dir={bad}"],
+            }.get(where, [f"--trainer.default_root_dir={tmp_path / 'ok'}"])
+    what = {"default_root_dir": "trainer.default_root_dir", "checkpoint": "ModelCheckpoint dirpath",
+            "eval": "EvalCallback out_dir", "logger": "CSVLogger save_dir"}[where]
     with pytest.raises(OutputDirError, match=f"{what} {bad} is not a writable folder"):
         fit_cli(tmp_path, bin40, overlay, *args)
     assert not (tmp_path / "steps").exists()  # StepLosses writes its file at the end of any fit
@@ -294,11 +234,8 @@ def test_generating_data_into_an_unwritable_folder_fails_clearly(tmp_path):
         ("data:\n  init_args:\n    batchsize: 8\n", "batchsize"),
         ("model:\n  init_args:\n    decoder:\n      init_args:\n        hiden_dim: 8\n", "hiden_dim"),
         ("trainer:\n  max_epoch: 3\n", "max_epoch"),
-        (
-            "trainer:\n  callbacks:\n  - class_path: maeselect.eval.callback.EvalCallback\n"
-            "    init_args: {every_n_epoch: 3}\n",
-            "every_n_epoch",
-        ),
+        ("trainer:\n  callbacks:\n  - class_path: maeselect.eval.callback.EvalCallback\n"
+         "    init_args: {every_n_epoch: 3}\n", "every_n_epoch"),
     ],
     ids=["data", "decoder", "trainer", "callback"],
 )
@@ -322,21 +259,14 @@ def test_an_mv_mae_checkpoint_of_other_cameras_or_sizes_is_refused(bin40, policy
     from maeselect.pretrain import MAEPretrainModule
 
     L.seed_everything(0)
-    mae = MAEPretrainModule(
-        MVMAE(num_views=2, image_size=CROP, state_dim=7, **TINY_MAE),
-        cameras=["top", "left"],
-        image_log_every_n_epochs=0,
-    )
-    trainer(
-        tmp_path, 1, [ModelCheckpoint(dirpath=tmp_path / "mae", save_last=True)], limit_train_batches=1
-    ).fit(mae, datamodule(bin40, pairs=False))
+    mae = MAEPretrainModule(MVMAE(num_views=2, image_size=CROP, state_dim=7, **TINY_MAE),
+                            cameras=["top", "left"], image_log_every_n_epochs=0)
+    trainer(tmp_path, 1, [ModelCheckpoint(dirpath=tmp_path / "mae", save_last=True)],
+            limit_train_batches=1).fit(mae, datamodule(bin40, pairs=False))
     mae_ckpt = str(tmp_path / "mae" / "last.ckpt")
 
-    with pytest.raises(
-        ValueError,
-        match=r"pretrained on cameras \['top', 'left'\]; the policy's cameras "
-        r"\['wrist'\] are not among them",
-    ):
+    with pytest.raises(ValueError, match=r"pretrained on cameras \['top', 'left'\]; the policy's cameras "
+                                         r"\['wrist'\] are not among them"):
         tiny_policy_module(mae_ckpt=mae_ckpt, mvmae=None, cameras=["top", "wrist"])
     with pytest.raises(ValueError, match=f"expects {CROP}px images; the policy sees 24px"):
         tiny_policy_module(mae_ckpt=mae_ckpt, mvmae=None, image_size=24)
@@ -352,23 +282,11 @@ def test_fit_reports_bad_input_in_one_line(tmp_path):
     """`cli.py fit` prints maeselect's bad-input errors as one line naming the problem, no traceback."""
     root = Path(__file__).resolve().parents[2]
     rc = subprocess.run(
-        [
-            sys.executable,
-            str(root / "cli.py"),
-            "fit",
-            "--config",
-            str(root / "configs" / "box_in_bin_dp.yaml"),
-            "--config",
-            str(root / "configs" / "cpu.yaml"),
-            f"--data.init_args.data_dir={tmp_path / 'none'}",
-            "--data.init_args.task=null",
-            "--trainer.fast_dev_run=true",
-            "--trainer.logger=false",
-        ],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=300,
+        [sys.executable, str(root / "cli.py"), "fit", "--config",
+         str(root / "configs" / "box_in_bin_dp.yaml"), "--config", str(root / "configs" / "cpu.yaml"),
+         f"--data.init_args.data_dir={tmp_path / 'none'}",
+         "--data.init_args.task=null", "--trainer.fast_dev_run=true", "--trainer.logger=false"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300,
     )
     assert rc.returncode == 1, rc.stderr[-2000:]
     assert "fit: error:" in rc.stderr and "does not exist and no task is configured" in rc.stderr

@@ -32,9 +32,8 @@ class KillAt(L.Callback):
 def fit(root, data_dir, callbacks=(), ckpt_path=None, seed=0, make=tiny_policy_module, **dm_kw):
     L.seed_everything(seed)
     losses = StepLosses(str(root))
-    ckpt = ModelCheckpoint(
-        dirpath=root / "ck", save_last=True, every_n_epochs=1, save_top_k=-1, filename="{epoch}"
-    )
+    ckpt = ModelCheckpoint(dirpath=root / "ck", save_last=True, every_n_epochs=1, save_top_k=-1,
+                           filename="{epoch}")
     t = trainer(root, EPOCHS, [losses, ckpt, *callbacks], limit_train_batches=BATCHES)
     module = make()
     try:
@@ -99,14 +98,8 @@ def test_resumed_batches_and_crops_do_not_depend_on_workers(bin40):
         loader = dm.train_dataloader()
         out = []
         for _ in range(epochs):
-            out.append(
-                [
-                    torch.cat(
-                        [b["episode"][:, None], b["t"][:, None], b["images"].flatten(1)[:, ::97].long()], 1
-                    )
-                    for b in loader
-                ]
-            )
+            out.append([torch.cat([b["episode"][:, None], b["t"][:, None],
+                                   b["images"].flatten(1)[:, ::97].long()], 1) for b in loader])
         return out
 
     def make(workers: int):
@@ -140,13 +133,8 @@ def test_mv_mae_pretraining_resumes_exactly(bin40, tmp_path):
 
     full, _, _ = fit(tmp_path / "full", bin40, make=make, pairs=False)
     _, _, _ = fit(tmp_path / "killed", bin40, [KillAt(7)], make=make, pairs=False)
-    resumed, _, _ = fit(
-        tmp_path / "resumed",
-        bin40,
-        make=make,
-        pairs=False,
-        ckpt_path=tmp_path / "killed" / "ck" / "last.ckpt",
-    )
+    resumed, _, _ = fit(tmp_path / "resumed", bin40, make=make, pairs=False,
+                        ckpt_path=tmp_path / "killed" / "ck" / "last.ckpt")
     assert_same_steps(resumed, full[6:])
 
 

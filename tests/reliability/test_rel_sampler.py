@@ -20,9 +20,8 @@ from maeselect.data.sampler import EpochShuffleSampler
 
 
 @settings(max_examples=200, deadline=None)
-@given(
-    n=st.integers(0, 60), world=st.integers(1, 5), seed=st.integers(0, 2**31 - 1), epoch=st.integers(0, 10**4)
-)
+@given(n=st.integers(0, 60), world=st.integers(1, 5), seed=st.integers(0, 2**31 - 1),
+       epoch=st.integers(0, 10**4))
 def test_shards_partition_the_permutation(n, world, seed, epoch):
     shards = [EpochShuffleSampler(range(n), seed, epoch, world, r) for r in range(world)]
     orders = [list(s) for s in shards]
@@ -51,8 +50,7 @@ def test_passes_differ_and_ignore_set_epoch(n, seed):
     second = list(s)
     assert [i for i, _ in first] != [i for i, _ in second]
     assert first == list(EpochShuffleSampler(range(n), seed, 0)) and second == list(
-        EpochShuffleSampler(range(n), seed, 1)
-    )
+        EpochShuffleSampler(range(n), seed, 1))
 
 
 def test_a_sample_seed_fixes_its_crop(tmp_path):
@@ -66,9 +64,8 @@ def test_a_sample_seed_fixes_its_crop(tmp_path):
         f["observations/qpos"] = rng.normal(size=(12, 2)).astype(np.float32)
         f["action"] = rng.normal(size=(12, 2)).astype(np.float32)
         f["observations/images/top"] = rng.integers(0, 256, (12, 16, 16, 3), dtype=np.uint8)
-    dm = ChunkDataModule(
-        str(tmp_path), ["top"], chunk_size=3, image_size=16, crop_size=9, num_workers=0, val_fraction=0.0
-    )
+    dm = ChunkDataModule(str(tmp_path), ["top"], chunk_size=3, image_size=16, crop_size=9, num_workers=0,
+                         val_fraction=0.0)
     dm.prepare_data()
     dm.setup("fit")
     ds = dm.train_set

@@ -31,11 +31,8 @@ REFERENCE_SEEDS = [0, 1, 2, 4, 5, 6]  # seed 3 fails by design of the tiny exper
 
 def digest(folder: Path) -> dict[str, str]:
     """sha256 of every visible file of a collection folder (hidden temp and lock files excluded)."""
-    return {
-        p.name: hashlib.sha256(p.read_bytes()).hexdigest()
-        for p in sorted(Path(folder).iterdir())
-        if not p.name.startswith(".")
-    }
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(Path(folder).iterdir()) if not p.name.startswith(".")}
 
 
 def hidden_temps(folder: Path) -> list[str]:
@@ -44,34 +41,15 @@ def hidden_temps(folder: Path) -> list[str]:
 
 def run_cli_subprocess(out: Path, *extra: str) -> subprocess.Popen:
     """``collect.main`` in a fresh interpreter with the tiny task registered (as a user's run)."""
-    code = (
-        f"import sys; sys.path.insert(0, {TINY_PATH!r})\n"
-        "from maeselect.sim import registry\n"
-        "registry.TASKS['tiny'] = 'tiny_task:TinyTask'\n"
-        "from maeselect.sim.collect import main\n"
-        "sys.exit(main(sys.argv[1:]))\n"
-    )
-    args = [
-        "--task",
-        "tiny",
-        "--episodes",
-        str(TINY_EPISODES),
-        "--out",
-        str(out),
-        "--image-size",
-        str(TINY_SIZE),
-        "--workers",
-        "2",
-        "--no-progress",
-        *extra,
-    ]
-    return subprocess.Popen(
-        [sys.executable, "-c", code, *args],
-        cwd=REPO,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    code = (f"import sys; sys.path.insert(0, {TINY_PATH!r})\n"
+            "from maeselect.sim import registry\n"
+            "registry.TASKS['tiny'] = 'tiny_task:TinyTask'\n"
+            "from maeselect.sim.collect import main\n"
+            "sys.exit(main(sys.argv[1:]))\n")
+    args = ["--task", "tiny", "--episodes", str(TINY_EPISODES), "--out", str(out), "--image-size",
+            str(TINY_SIZE), "--workers", "2", "--no-progress", *extra]
+    return subprocess.Popen([sys.executable, "-c", code, *args], cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
 
 
 def wait_for_episode(out: Path, proc: subprocess.Popen, timeout: float = 60.0) -> None:
@@ -108,7 +86,6 @@ def alive(pid: int) -> bool:
 
 # ---------------------------------------------------------------------------------------------------
 
-
 def test_episode_layout_and_contents(tiny_reference: Path, tiny: str) -> None:
     from tiny_task import TinyTask
 
@@ -117,12 +94,8 @@ def test_episode_layout_and_contents(tiny_reference: Path, tiny: str) -> None:
     assert sorted(files) == REFERENCE_SEEDS
     for seed, path in files.items():
         assert path.name == f"episode_{seed:06d}.hdf5"
-        assert (
-            episode_io.verify_episode(
-                path, task="tiny", cameras=["top", "side"], image_size=TINY_SIZE, state_dim=2, action_dim=2
-            )
-            == []
-        )
+        assert episode_io.verify_episode(path, task="tiny", cameras=["top", "side"], image_size=TINY_SIZE,
+                                         state_dim=2, action_dim=2) == []
         with h5py.File(path, "r") as f:
             assert set(f.keys()) == {"observations", "action"}
             assert set(f["observations"].keys()) == {"qpos", "qvel", "images"}
@@ -188,14 +161,12 @@ def test_workers_2_write_the_same_bytes_as_workers_1(tiny_reference: Path, tiny:
 
 
 def test_keep_failed_and_compression(tiny_reference: Path, tiny: str, tmp_path: Path):
-    meta = collect(
-        tiny, tmp_path, 3, image_size=TINY_SIZE, seed=2, keep_failed=True, compression="lzf", progress=False
-    )
+    meta = collect(tiny, tmp_path, 3, image_size=TINY_SIZE, seed=2, keep_failed=True, compression="lzf",
+                   progress=False)
     files = episode_io.episode_files(tmp_path)
     assert sorted(files) == [2, 3, 4, 5] and meta["seeds"] == [2, 3, 4, 5]
-    assert meta["failures"] == [
-        {"seed": 3, "reason": meta["failures"][0]["reason"], "max_reward": 1.0, "kept": True}
-    ]
+    assert meta["failures"] == [{"seed": 3, "reason": meta["failures"][0]["reason"], "max_reward": 1.0,
+                                 "kept": True}]
     failed = episode_io.read_episode(files[3])
     assert failed.attrs["success"] is False and len(failed) == 60
     with h5py.File(files[2], "r") as f:
@@ -339,21 +310,8 @@ def test_cli_dispatch_and_progress(tiny: str, tmp_path: Path, capsys) -> None:
     sys.path.insert(0, str(REPO))
     import cli
 
-    rc = cli.main(
-        [
-            "collect",
-            "--task",
-            tiny,
-            "--episodes",
-            "2",
-            "--out",
-            str(tmp_path),
-            "--image-size",
-            str(TINY_SIZE),
-            "--cameras",
-            "front",
-        ]
-    )
+    rc = cli.main(["collect", "--task", tiny, "--episodes", "2", "--out", str(tmp_path), "--image-size",
+                   str(TINY_SIZE), "--cameras", "front"])
     assert rc == 0
     captured = capsys.readouterr()
     assert "2 episodes in" in captured.out and "expert success rate 100.0%" in captured.out

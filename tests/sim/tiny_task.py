@@ -101,10 +101,8 @@ class TinyTask(Task):
         return self.data.qpos[[self._addr("slide_x"), self._addr("slide_z")]].copy()
 
     def get_qvel(self) -> np.ndarray:
-        dof = [
-            int(self.model.jnt_dofadr[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, j)])
-            for j in ("slide_x", "slide_z")
-        ]
+        dof = [int(self.model.jnt_dofadr[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, j)])
+               for j in ("slide_x", "slide_z")]
         return self.data.qvel[dof].copy()
 
     def _apply_action(self, action: np.ndarray) -> None:
@@ -132,14 +130,8 @@ class TinyTask(Task):
     def _plan(self, seed: int, short: bool) -> np.ndarray:
         x, _ = self._placement(seed)
         push_to = 0.15 if short else 0.3 - 0.035  # short: the box stops about 7 cm before the goal
-        keys = [
-            (0, _START),
-            (12, [x - _GAP, 0.10]),
-            (20, [x - _GAP, 0.0]),
-            (48, [push_to, 0.0]),
-            (54, [push_to, 0.0]),
-            (59, [push_to - 0.05, 0.10]),
-        ]
+        keys = [(0, _START), (12, [x - _GAP, 0.10]), (20, [x - _GAP, 0.0]), (48, [push_to, 0.0]),
+                (54, [push_to, 0.0]), (59, [push_to - 0.05, 0.10])]
         ts = np.arange(self.episode_len)
         kt = np.array([k[0] for k in keys], float)
         kv = np.array([k[1] for k in keys], float)
