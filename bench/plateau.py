@@ -8,10 +8,13 @@ run's Lightning ``metrics.csv`` under ``repro/<task>/runs/<row>/``) and their ``
 
 For a row that chooses its camera ``val/loss`` holds the selector's cross-entropy too (from stage
 two on), so its plateau is judged on ``val/action`` + ``val/next_action`` where logged; the row
-says which metric it used.
+says which metric it used. ``--metric action_l1`` judges ``val/action_l1`` instead: the sampled
+chunk's error against the demonstration, which does not carry the diffusion loss's random noise
+levels and draws (at the CPU size those dominate ``val/loss``'s epoch-to-epoch changes).
 
     .venv/bin/python bench/plateau.py                 # every task under repro/
     .venv/bin/python bench/plateau.py --tasks box_in_bin --within 0.05 --minutes 60
+    .venv/bin/python bench/plateau.py --metric action_l1  # writes plateau_action_l1.json
 """
 
 from __future__ import annotations
@@ -30,9 +33,12 @@ RESULTS = ROOT / "bench" / "results"
 from maeselect.eval.report import write_json  # noqa: E402
 
 
-def epoch_losses(metrics: Path) -> tuple[str, dict[int, float]]:
-    """(metric name, {epoch: value}) of the run's validation loss per epoch."""
+def epoch_losses(metrics: Path, metric: str = "loss") -> tuple[str, dict[int, float]]:
+    """(metric name, {epoch: value}) of the run's validation loss (or ``action_l1``) per epoch."""
     rows = list(csv.DictReader(metrics.open()))
+    if metric == "action_l1":
+        per_epoch = {int(r["epoch"]): float(r["val/action_l1"]) for r in rows if r.get("val/action_l1")}
+        return "val/action_l1", per_epoch
     split = any(r.get("val/next_action") for r in rows)
     name = "val/action + val/next_action" if split else "val/loss"
     out: dict[int, float] = {}
@@ -53,13 +59,15 @@ def plateau_epoch(losses: list[float], within: float) -> int | None:
     return None
 
 
-def row_report(task: str, key: str, run_dir: Path, row: dict, within: float, minutes: float) -> dict | None:
+def row_report(
+    task: str, key: str, run_dir: Path, row: dict, within: float, minutes: float, metric: str = "loss"
+) -> dict | None:
     csvs = sorted(run_dir.glob("version_*/metrics.csv"), key=lambda p: p.stat().st_mtime)
     if not csvs:
         return None
     # The run folder may hold a rerun of the row at another budget (bench/reproduce.py replaces the
     # folder): judge only a curve of the row's own epochs.
-    curves = [c for c in map(epoch_losses, csvs) if row.get("epochs") in (None, len(c[1]))]
+    curves = [c for c in (epoch_losses(p, metric) for p in csvs) if row.get("epochs") in (None, len(c[1]))]
     if not curves:
         return None
     metric, per_epoch = curves[-1]
@@ -94,7 +102,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--within", type=float, default=0.05, help="plateau: three epochs within this (0.05)")
     ap.add_argument("--minutes", type=float, default=60.0, help="the target's minutes (60)")
     ap.add_argument("--results", default=str(RESULTS), help="folder of repro_<task>.json (bench/results)")
-    ap.add_argument("--out", default=None, help="JSON written (default <results>/plateau.json)")
+    ap.add_argument(
+        "--metric",
+        choices=("loss", "action_l1"),
+        default="loss",
+        help="what must flatten: val/loss (the issue's criterion) or val/action_l1",
+    )
+    ap.add_argument(
+        "--out", default=None, help="JSON written (default <results>/plateau.json, plateau_action_l1.json)"
+    )
     a = ap.parse_args(argv)
     work = Path(a.work)
     tasks = a.tasks.split(",") if a.tasks else sorted(p.name for p in work.iterdir() if (p / "runs").is_dir())
@@ -105,17 +121,19 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"{res}: no results of task {task!r}; run bench/reproduce.py --task {task}")
         rows = json.loads(res.read_text())["rows"]
         for key, row in sorted(rows.items()):
-            got = row_report(task, key, work / task / "runs" / key, row, a.within, a.minutes)
+            got = row_report(task, key, work / task / "runs" / key, row, a.within, a.minutes, a.metric)
             if got is not None:
                 report.append(got)
     doc = {
         "command": "python bench/plateau.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "metric": a.metric,
         "within": a.within,
         "target_minutes": a.minutes,
         "finished": time.strftime("%Y-%m-%d %H:%M:%S"),
         "rows": report,
     }
-    write_json(Path(a.out) if a.out else Path(a.results) / "plateau.json", doc)
+    name = "plateau.json" if a.metric == "loss" else f"plateau_{a.metric}.json"
+    write_json(Path(a.out) if a.out else Path(a.results) / name, doc)
     print("| task | row | epochs | last three within | plateau at epoch | train min | minutes to plateau |")
     print("|---|---|---:|---:|---:|---:|---:|")
     for r in report:

@@ -53,3 +53,23 @@ def test_rows_report_minutes_to_plateau_and_the_selecting_rows_metric(tmp_path):
     sel = rows["mae_select"]
     assert sel["metric"] == "val/action + val/next_action" and sel["plateau_epoch"] == 4
     assert sel["minutes_to_plateau"] == 50.0 and not sel["meets_target"]
+
+
+def test_action_l1_metric_judges_the_sampled_chunk_error(tmp_path):
+    """--metric action_l1: a row whose val/loss jumps about but whose chunk error has flattened."""
+    work, results = tmp_path / "repro", tmp_path / "results"
+    noisy = (0.5, 0.2, 0.4, 0.1, 0.3)
+    l1 = (0.05, 0.03, 0.02, 0.0201, 0.0202)
+    _metrics(work / "toy" / "runs" / "dp_left" / "version_0" / "metrics.csv",
+             [{"val/loss": a, "val/action_l1": b} for a, b in zip(noisy, l1, strict=True)])
+    results.mkdir()
+    (results / "repro_toy.json").write_text(json.dumps({"rows": {"dp_left": {"train_wall_s": 500.0}}}))
+    base = ["--work", str(work), "--results", str(results)]
+    assert plateau.main(base) == 0
+    by_loss = json.loads((results / "plateau.json").read_text())["rows"][0]
+    assert not by_loss["plateaued"] and by_loss["metric"] == "val/loss"
+    assert plateau.main([*base, "--metric", "action_l1"]) == 0
+    doc = json.loads((results / "plateau_action_l1.json").read_text())
+    row = doc["rows"][0]
+    assert doc["metric"] == "action_l1" and row["metric"] == "val/action_l1"
+    assert row["plateaued"] and row["plateau_epoch"] == 4 and row["minutes_to_plateau"] == 8.3
