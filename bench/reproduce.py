@@ -201,6 +201,19 @@ def plan(task: str, tables: list[str]) -> Plan:
                     tuple(cams),
                 )
             )
+            # The same with the seen view's context tokens flagged for the decoder (mark_visible).
+            p.rows.append(
+                Row(
+                    f"{pre}mae_agnostic_mark",
+                    table,
+                    "mae_select",
+                    f"One policy for every view, seen view marked{tag}",
+                    None,
+                    (*fast, *unused, f"{m}stage_two_at=1.0", f"{m}mark_visible=true"),
+                    "select",
+                    tuple(cams),
+                )
+            )
             # The same trained on chunk t alone (lambda1 = 0): whether the paper's weight on chunk
             # t+T, which never starts before step T, is what costs the one policy its first moves.
             p.rows.append(

@@ -99,6 +99,8 @@ class PolicyModule(L.LightningModule):
             L_MAE. With the straight-through estimator it needs ``objective_args: {space: context}``.
         context_cache: with a frozen MV-MAE, compute each frame's context once and keep it in RAM
             (needs a deterministic crop: ``data.random_crop: false``).
+        mark_visible: flag the seen view's tokens of C_t for the decoder (MV-MAE observations; off by
+            default, the paper): see :class:`~maeselect.models.observation.MAEContext`.
         objective: the selector objective, ``straight_through`` (the paper) or ``counterfactual``;
             objective_args: its options.
         selector: the viewpoint selector; null for the fixed-view baselines.
@@ -132,6 +134,7 @@ class PolicyModule(L.LightningModule):
         resnet: dict | None = None,
         freeze_mae: bool = False,
         context_cache: bool = False,
+        mark_visible: bool = False,
         selector: SelectorFactory | None = None,
         objective: str = "straight_through",
         objective_args: dict | None = None,
@@ -193,6 +196,7 @@ class PolicyModule(L.LightningModule):
             resnet=resnet,
             freeze_mae=freeze_mae,
             context_cache=context_cache,
+            mark_visible=mark_visible,
         )
         self.decoder = decoder(self.observation.out_dim, state_dim, action_dim, chunk_size)
         self.selector = (

@@ -107,6 +107,11 @@ class MAEContext(ObservationEncoder):
             computed under ``no_grad`` (no backward through the MV-MAE) and there is no L_MAE.
         cache: keep every context computed for a frame key (see :class:`ObservationEncoder`) in RAM
             and reuse it; needs ``freeze`` (a trained phi would make the cache stale).
+        mark_visible: add one learned vector (zero at the start) to the tokens of the view(s) that
+            were seen, so that the action decoder can tell observed tokens from the MV-MAE's estimate
+            of the other views. Off by default (the paper). The MV-MAE's decoder output does not say
+            which view was visible, and one policy that serves every camera (MAE-Select) gets either;
+            issue 18 found that policy far weaker than one trained on a single camera.
 
     ``mae_ids`` maps our camera index to the MV-MAE's view id (its view embeddings follow the camera
     order it was pretrained with). It is saved in the state dict: a policy rebuilt from its checkpoint
@@ -122,6 +127,7 @@ class MAEContext(ObservationEncoder):
         mvmae: dict | None = None,
         freeze: bool = False,
         cache: bool = False,
+        mark_visible: bool = False,
     ):
         super().__init__()
         if cache and not freeze:
@@ -137,6 +143,19 @@ class MAEContext(ObservationEncoder):
         if freeze:
             self.mae.requires_grad_(False)
         self.cache: dict[tuple[int, tuple[int, ...]], torch.Tensor] | None = {} if cache else None
+        # Trains even with a frozen MV-MAE: it belongs to the policy's reading of C_t, not to phi.
+        self.visible_embed = nn.Parameter(torch.zeros(self.out_dim)) if mark_visible else None
+
+    def _mark(self, context: torch.Tensor, view_ids: torch.Tensor) -> torch.Tensor:
+        """``context`` (B, V*N_p, D) with ``visible_embed`` added to the tokens of ``view_ids`` (B, n)."""
+        if self.visible_embed is None:
+            return context
+        b, n_tok = context.shape[:2]
+        per_view = n_tok // self.mae.num_views
+        seen = torch.zeros(b, self.mae.num_views, dtype=context.dtype, device=context.device)
+        seen.scatter_(1, self.mae_ids[view_ids], 1.0)
+        flags = seen.repeat_interleave(per_view, dim=1)  # view-major tokens: v * N_p + i
+        return context + flags[..., None] * self.visible_embed
 
     def _context(self, views: torch.Tensor, view_ids: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor:
         with torch.set_grad_enabled(torch.is_grad_enabled() and not self.frozen):
@@ -150,7 +169,7 @@ class MAEContext(ObservationEncoder):
         keys: torch.Tensor | None = None,
     ) -> torch.Tensor:
         if self.cache is None or keys is None:
-            return self._context(views, view_ids, qpos)
+            return self._mark(self._context(views, view_ids, qpos), view_ids)
         wanted = [(int(k), tuple(ids)) for k, ids in zip(keys.tolist(), view_ids.tolist(), strict=True)]
         missing = [i for i, key in enumerate(wanted) if key not in self.cache]
         if missing:
@@ -158,7 +177,7 @@ class MAEContext(ObservationEncoder):
             fresh = self._context(views[rows], view_ids[rows], qpos[rows]).to("cpu")
             for i, ctx in zip(missing, fresh, strict=True):
                 self.cache[wanted[i]] = ctx
-        return torch.stack([self.cache[key] for key in wanted]).to(views.device)
+        return self._mark(torch.stack([self.cache[key] for key in wanted]).to(views.device), view_ids)
 
     def cache_bytes(self) -> int:
         """RAM held by the context cache (0 without one)."""
@@ -232,10 +251,13 @@ def build_observation(
     resnet: dict | None = None,
     freeze_mae: bool = False,
     context_cache: bool = False,
+    mark_visible: bool = False,
 ) -> ObservationEncoder:
     """The observation encoder ``kind`` (one of :data:`OBSERVATIONS`) with its own options."""
     if kind not in OBSERVATIONS:
         raise ValueError(f"model.init_args.observation {kind!r} is not one of {sorted(OBSERVATIONS)}")
+    if mark_visible and kind != "mae_context":
+        raise ValueError(f"model.init_args.mark_visible is for observation: mae_context, not {kind}")
     if kind == "resnet":
         if context_cache:
             raise ValueError("model.init_args.context_cache is for MV-MAE observations, not resnet")
@@ -245,7 +267,7 @@ def build_observation(
     if kind == "mae_context":
         return MAEContext(
             cameras, image_size, state_dim, mae_ckpt=mae_ckpt, mvmae=mvmae, freeze=freeze_mae,
-            cache=context_cache,
+            cache=context_cache, mark_visible=mark_visible,
         )
     return OBSERVATIONS[kind](
         cameras, image_size, state_dim, mae_ckpt=mae_ckpt, mvmae=mvmae, freeze=freeze_mae

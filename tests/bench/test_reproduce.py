@@ -219,6 +219,7 @@ def test_plan_of_the_selection_and_fast_tables():
     keys = [r.key for r in reproduce.plan("box_in_bin", ["selection", "fast"]).rows]
     assert keys == [
         "mae_agnostic",
+        "mae_agnostic_mark",
         "mae_agnostic_t",
         "mae_select_cf",
         "mae_select_cf_all",
@@ -226,6 +227,7 @@ def test_plan_of_the_selection_and_fast_tables():
         "f_mae_diffusion_top",
         "f_mae_diffusion_left",
         "f_mae_agnostic",
+        "f_mae_agnostic_mark",
         "f_mae_agnostic_t",
         "f_mae_select_cf",
         "f_mae_select_cf_all",

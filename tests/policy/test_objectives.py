@@ -184,3 +184,34 @@ def test_camera_order_is_kept_in_checkpoints_and_checked(tmp_path):
     other = make_module(mae_ckpt=same, mvmae=None)
     with pytest.raises(CheckpointError, match=r"MV-MAE order \['left', 'top'\].*order \['top', 'left'\]"):
         other.on_load_checkpoint(ckpt)
+
+
+def test_mark_visible_flags_only_the_seen_views_tokens_and_trains():
+    """mark_visible: the seen view's tokens of C_t carry one learned vector, the estimated views'
+    tokens do not; it starts at zero (the paper's C_t) and the action loss trains it."""
+    torch.manual_seed(0)
+    plain = make_module(objective="counterfactual")
+    marked = make_module(objective="counterfactual", mark_visible=True)
+    marked.load_state_dict(plain.state_dict(), strict=False)
+    obs = marked.observation
+    views, qpos = torch.rand(2, 1, 3, H, H), torch.rand(2, S)
+    ids = torch.tensor([[0], [1]])
+    assert torch.equal(obs(views, ids, qpos), plain.observation(views, ids, qpos))  # zero at the start
+    with torch.no_grad():
+        obs.visible_embed.fill_(1.0)
+    diff = obs(views, ids, qpos) - plain.observation(views, ids, qpos)
+    n_p = diff.shape[1] // len(CAMERAS)
+    mae_view = obs.mae_ids[ids[:, 0]]  # view-major tokens, in the MV-MAE's view order
+    for i in range(2):
+        seen = slice(int(mae_view[i]) * n_p, (int(mae_view[i]) + 1) * n_p)
+        assert torch.allclose(diff[i, seen], torch.ones_like(diff[i, seen]), atol=1e-6)
+        other = torch.ones(diff.shape[1], dtype=torch.bool)
+        other[seen] = False
+        assert diff[i, other].abs().max() < 1e-6
+    out = marked.losses(make_batch(b=4))
+    marked.zero_grad(set_to_none=True)
+    out["total"].backward()
+    assert obs.visible_embed.grad is not None and obs.visible_embed.grad.abs().sum() > 0
+    assert "observation.visible_embed" in marked.state_dict()
+    with pytest.raises(ValueError, match="mark_visible is for observation: mae_context"):
+        make_module(observation="resnet", mark_visible=True)
