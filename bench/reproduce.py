@@ -918,7 +918,9 @@ def budget_md(budgets: list[dict]) -> list[str]:
             f"Every row trained for the whole epochs nearest to {w:.0f} s at its own time per epoch in "
             "the equal-epoch table (the same settings otherwise; two rows side by side on 2 cores), "
             f"then was evaluated on the same seeds. Size file `bench/{d['size_file']}`; rows marked "
-            "reused are the equal-epoch run itself (the budget gave it the same epochs).",
+            "reused are the equal-epoch run itself (the budget gave it the same epochs). The train "
+            "minutes below are each run's own wall time under whatever else ran beside it; the "
+            "budget itself is the epochs.",
             "",
         ]
         for table in ("table1", "selection"):
