@@ -79,9 +79,8 @@ def _bare_loop(task_id: str, seeds: list[int], cameras: tuple[str, ...], size: i
     return seconds, cpu
 
 
-def _raw(
-    task_id: str, episodes: int, workers: int, cameras: tuple[str, ...], size: int
-) -> tuple[float, float]:
+def _raw(task_id: str, episodes: int, workers: int, cameras: tuple[str, ...], size: int
+         ) -> tuple[float, float]:
     """Bare loop in ``workers`` spawned processes at once: (episodes/min, CPU seconds per episode)."""
     seeds = list(range(episodes))
     shards = [seeds[i::workers] for i in range(workers)]
@@ -109,13 +108,9 @@ def bench_task(task_id: str, quick: bool, bar: tqdm) -> dict:
     cams = tuple(task.default_cameras)
     plan = task.expert_actions(0)
     steps = 50 if quick else min(200, len(plan))
-    res: dict = {
-        "episode_len": int(task.episode_len),
-        "cameras": list(cams),
-        "physics_steps_per_s": round(_rate(task, plan, (), 96, len(plan)), 1),
-        "render_steps_per_s": {},
-        "render_steps_timed": steps,
-    }
+    res: dict = {"episode_len": int(task.episode_len), "cameras": list(cams),
+                 "physics_steps_per_s": round(_rate(task, plan, (), 96, len(plan)), 1),
+                 "render_steps_per_s": {}, "render_steps_timed": steps}
     bar.update(1)
     for size in SIZES:
         for n in (1, 2):
@@ -136,32 +131,24 @@ def bench_task(task_id: str, quick: bool, bar: tqdm) -> dict:
         eps_min, cpu, rate = max(runs[i][0] for i in range(repeats)), min(r[1] for r in runs), runs[0][2]
         raw, raw_cpu = max(r[0] for r in raws), min(r[1] for r in raws)
         res["collection"][f"workers_{workers}"] = {
-            "collect_eps_per_min": round(eps_min, 2),
-            "raw_eps_per_min": round(raw, 2),
-            "ratio": round(eps_min / raw, 3),
-            "expert_success_rate": rate,
-            "collect_cpu_s_per_episode": round(cpu, 2),
-            "raw_cpu_s_per_episode": round(raw_cpu, 2),
-            "cpu_ratio": round(raw_cpu / cpu, 3),
-        }
+            "collect_eps_per_min": round(eps_min, 2), "raw_eps_per_min": round(raw, 2),
+            "ratio": round(eps_min / raw, 3), "expert_success_rate": rate,
+            "collect_cpu_s_per_episode": round(cpu, 2), "raw_cpu_s_per_episode": round(raw_cpu, 2),
+            "cpu_ratio": round(raw_cpu / cpu, 3)}
     return res
 
 
 def table(results: dict) -> str:
-    lines = [
-        "| task | physics steps/s | 1 cam 96 | 2 cams 96 | 1 cam 224 | 2 cams 224 | collect eps/min w1 "
-        "(raw, ratio; CPU ratio) | collect eps/min w2 (raw, ratio; CPU ratio) |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
+    lines = ["| task | physics steps/s | 1 cam 96 | 2 cams 96 | 1 cam 224 | 2 cams 224 | collect eps/min w1 "
+             "(raw, ratio; CPU ratio) | collect eps/min w2 (raw, ratio; CPU ratio) |",
+             "|---|---|---|---|---|---|---|---|"]
     for task_id, r in results["tasks"].items():
         rs, c = r["render_steps_per_s"], r["collection"]
         cells = []
         for w in (1, 2):
             cw = c[f"workers_{w}"]
-            cells.append(
-                f"{cw['collect_eps_per_min']:.1f} ({cw['raw_eps_per_min']:.1f}, {cw['ratio']:.2f}; "
-                f"CPU {cw['cpu_ratio']:.2f})"
-            )
+            cells.append(f"{cw['collect_eps_per_min']:.1f} ({cw['raw_eps_per_min']:.1f}, {cw['ratio']:.2f}; "
+                         f"CPU {cw['cpu_ratio']:.2f})")
         render = " | ".join(f"{rs[k]:.0f}" for k in ("1cam_96", "2cam_96", "1cam_224", "2cam_224"))
         lines.append(f"| {task_id} | {r['physics_steps_per_s']:.0f} | {render} | {cells[0]} | {cells[1]} |")
     return "\n".join(lines)
@@ -179,15 +166,11 @@ def main(argv: list[str] | None = None) -> int:
     tasks = [t for t in args.tasks.split(",") if t]
     results = {
         "command": "bench/sim_speed.py" + (" --quick" if args.quick else ""),
-        "machine": {
-            "cpus": os.cpu_count(),
-            "load_avg_before": [round(x, 2) for x in os.getloadavg()],
-            "python": platform.python_version(),
-            "mujoco": mujoco.__version__,
-            "MUJOCO_GL": os.environ.get("MUJOCO_GL"),
-        },
+        "machine": {"cpus": os.cpu_count(), "load_avg_before": [round(x, 2) for x in os.getloadavg()],
+                    "python": platform.python_version(), "mujoco": mujoco.__version__,
+                    "MUJOCO_GL": os.environ.get("MUJOCO_GL")},
         "notes": "steps are 50 Hz control steps; collect wall time includes process start, planning "
-        "and writing",
+                 "and writing",
         "tasks": {},
     }
     with tqdm(total=len(tasks) * 9, desc="sim_speed", unit="item") as bar:
