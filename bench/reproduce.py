@@ -394,12 +394,9 @@ def reference_row(task: str, row: Row, s: dict) -> dict:
     return r
 
 
-def budget_epochs(task: str, row: Row, s: dict) -> int | None:
-    """The whole epochs nearest to the budget's seconds at the row's own time per epoch (None: no budget)."""
-    if not s.get("budget"):
-        return None
-    r = reference_row(task, row, s)
-    per_epoch = r["train_wall_s"] / r["epochs"]
+def budget_epochs(ref: dict, s: dict) -> int:
+    """The whole epochs nearest to the budget's seconds at the time per epoch of reference row ``ref``."""
+    per_epoch = ref["train_wall_s"] / ref["epochs"]
     return max(1, round(float(s["budget"]["wall_clock_s"]) / per_epoch))
 
 
@@ -759,14 +756,16 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
             r["val_action_l1"] = v
             mine.add(key)
 
-    epochs = {r.key: budget_epochs(task, r, s) for r in rows}  # None without a wall-clock budget
+    # Under a wall-clock budget: each row's equal-epoch reference and the epochs it gives the row.
+    refs = {r.key: reference_row(task, r, s) for r in rows} if s.get("budget") else {}
+    epochs = {key: budget_epochs(ref, s) for key, ref in refs.items()}
 
     def wanted(r: Row) -> str:
-        return row_settings(r.method, r.views, s, r.args, epochs[r.key])
+        return row_settings(r.method, r.views, s, r.args, epochs.get(r.key))
 
     todo = [r for r in rows if results["rows"].get(r.key, {}).get("settings") != wanted(r)]
     for r in list(todo):  # a budget that gives a row its reference's epochs: that run is the row
-        ref = reference_row(task, r, s) if epochs[r.key] is not None else None
+        ref = refs.get(r.key)
         if ref is not None and ref["epochs"] == epochs[r.key]:
             results["rows"][r.key] = {
                 **ref,
@@ -815,7 +814,7 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
     def one(r: Row) -> None:
         t0 = time.perf_counter()
         say(f"  start {r.key}")
-        res = run_row(task, r, work, s, results.get("mae"), threads, epochs[r.key])
+        res = run_row(task, r, work, s, results.get("mae"), threads, epochs.get(r.key))
         res["settings"] = wanted(r)
         with lock:
             results["rows"][r.key] = res
