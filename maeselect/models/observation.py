@@ -110,8 +110,8 @@ class MAEContext(ObservationEncoder):
         mark_visible: add one learned vector (zero at the start) to the tokens of the view(s) that
             were seen, so that the action decoder can tell observed tokens from the MV-MAE's estimate
             of the other views. Off by default (the paper). The MV-MAE's decoder output does not say
-            which view was visible, and one policy that serves every camera (MAE-Select) gets either;
-            issue 18 found that policy far weaker than one trained on a single camera.
+            which view was visible, and one policy that serves every camera (MAE-Select) gets either.
+            On the tuning task it did not make that policy stronger (BENCHMARKS.md, issue 18).
 
     ``mae_ids`` maps our camera index to the MV-MAE's view id (its view embeddings follow the camera
     order it was pretrained with). It is saved in the state dict: a policy rebuilt from its checkpoint
