@@ -11,9 +11,9 @@ same fixed seeds:
 - ``anticollapse`` / ``anticollapse_act``: MAE-Select (diffusion / ACT decoder) with each of the
   selector's anti-collapse options, each a separately labelled row.
 - ``selection`` (issue 18): the view-agnostic policy (MAE-Select with the selector never switched
-  on, evaluated on each camera), and MAE-Select with each selector objective: the counterfactual
-  comparison (theta on the chosen camera, or on every camera) and the straight-through estimator
-  in context space.
+  on, evaluated on each camera; also with one decoder per camera), and MAE-Select with each
+  selector objective: the counterfactual comparison (theta on the chosen camera, on every camera,
+  or with one decoder per camera) and the straight-through estimator in context space.
 - ``fast`` (issue 19): the same rows, MAE-Diffusion on each camera and the paper's MAE-Select on the
   frozen-MV-MAE path (``FAST``), for the side-by-side check against the paper's path.
 
@@ -228,8 +228,27 @@ def plan(task: str, tables: list[str]) -> Plan:
                     tuple(cams),
                 )
             )
+            # The same with a decoder per camera (decoder_per_view): whether sharing the decoder is
+            # what costs the one policy its long moves.
+            p.rows.append(
+                Row(
+                    f"{pre}mae_agnostic_heads",
+                    table,
+                    "mae_select",
+                    f"One policy for every view, a decoder per camera{tag}",
+                    None,
+                    (*fast, *unused, f"{m}stage_two_at=1.0", f"{m}decoder_per_view=true"),
+                    "select",
+                    tuple(cams),
+                )
+            )
             for key, label, opt in (
                 ("cf", "counterfactual, theta on the chosen view", (f"{m}objective=counterfactual",)),
+                (
+                    "cf_heads",
+                    "counterfactual, a decoder per camera",
+                    (f"{m}objective=counterfactual", f"{m}decoder_per_view=true"),
+                ),
                 (
                     "cf_all",
                     "counterfactual, theta on every view",

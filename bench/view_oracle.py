@@ -119,16 +119,19 @@ def ste_signal(module, images: torch.Tensor, contexts: list[torch.Tensor], nxt: 
     with torch.enable_grad():
         y = torch.nn.functional.one_hot(torch.full((b,), c), v).float().requires_grad_(True)
         o = select_view(y, images)
-        ctx = module.observation(o.unsqueeze(1), torch.full((b, 1), c), qpos)
+        seen = torch.full((b,), c)
+        ctx = module.observation(o.unsqueeze(1), seen[:, None], qpos)
         loss, _ = module.decoder.loss(
-            ctx, qpos, actions, is_pad, generator=torch.Generator().manual_seed(seed), reduction="none"
+            ctx, qpos, actions, is_pad, generator=torch.Generator().manual_seed(seed), reduction="none",
+            view=seen,
         )
         out["pixel"], out["dL_do"] = torch.autograd.grad(loss.sum(), [y, o])
         y2 = y.detach().clone().requires_grad_(True)
         stack = torch.stack(contexts, dim=1)
         mixed = (y2[:, :, None, None] * stack).sum(1)
         loss2, _ = module.decoder.loss(
-            mixed, qpos, actions, is_pad, generator=torch.Generator().manual_seed(seed), reduction="none"
+            mixed, qpos, actions, is_pad, generator=torch.Generator().manual_seed(seed), reduction="none",
+            view=seen,
         )
         (out["context"],) = torch.autograd.grad(loss2.sum(), [y2])
     return out
@@ -219,7 +222,9 @@ def measure(ckpt: str, episodes: int, draws: int, stride: int, batch: int, work:
                 for u in range(len(cams)):
                     c_t = module.observation(imgs_t[:, u : u + 1], torch.full((n, 1), u), q)
                     gt.append(module.selector(c_t, a).argmax(-1).numpy())
-                    chunk = module.decoder.sample(c_t, q, generator=torch.Generator().manual_seed(base))
+                    chunk = module.decoder.sample(
+                        c_t, q, generator=torch.Generator().manual_seed(base), view=torch.full((n,), u)
+                    )
                     pred.append(module.selector(c_t, chunk).argmax(-1).numpy())
                 rows["gt"].append(np.stack(gt, 1))
                 rows["pred"].append(np.stack(pred, 1))

@@ -56,6 +56,7 @@ from torchmetrics import MeanMetric
 from maeselect.checkpoints import CheckpointError
 from maeselect.contract import ChunkBatch
 from maeselect.models.decoders.base import ActionDecoder
+from maeselect.models.decoders.per_view import PerViewDecoder
 from maeselect.models.ema import EMA
 from maeselect.models.objectives import Exploration, NextChunk, build_objective
 from maeselect.models.observation import build_observation
@@ -101,6 +102,9 @@ class PolicyModule(L.LightningModule):
             (needs a deterministic crop: ``data.random_crop: false``).
         mark_visible: flag the seen view's tokens of C_t for the decoder (MV-MAE observations; off by
             default, the paper): see :class:`~maeselect.models.observation.MAEContext`.
+        decoder_per_view: build the decoder once per camera and let each sample's camera choose
+            which one acts (off by default: the paper shares one decoder); see
+            :class:`~maeselect.models.decoders.per_view.PerViewDecoder`.
         objective: the selector objective, ``straight_through`` (the paper) or ``counterfactual``;
             objective_args: its options.
         selector: the viewpoint selector; null for the fixed-view baselines.
@@ -135,6 +139,7 @@ class PolicyModule(L.LightningModule):
         freeze_mae: bool = False,
         context_cache: bool = False,
         mark_visible: bool = False,
+        decoder_per_view: bool = False,
         selector: SelectorFactory | None = None,
         objective: str = "straight_through",
         objective_args: dict | None = None,
@@ -198,7 +203,16 @@ class PolicyModule(L.LightningModule):
             context_cache=context_cache,
             mark_visible=mark_visible,
         )
-        self.decoder = decoder(self.observation.out_dim, state_dim, action_dim, chunk_size)
+        if decoder_per_view and views is not None and len(views) != 1:
+            raise ValueError(
+                f"model.init_args.decoder_per_view needs one camera a sample (MAE-Select, or one fixed "
+                f"view); model.init_args.views is {views}"
+            )
+        heads = [
+            decoder(self.observation.out_dim, state_dim, action_dim, chunk_size)
+            for _ in (self.cameras if decoder_per_view else [None])
+        ]
+        self.decoder = PerViewDecoder(heads) if decoder_per_view else heads[0]
         self.selector = (
             selector(self.observation.out_dim, action_dim, chunk_size, len(self.cameras))
             if selector
@@ -240,7 +254,10 @@ class PolicyModule(L.LightningModule):
     def method(self) -> str:
         """A short label of the configured method (for reports): e.g. ``mae_select/diffusion``."""
         obs = {"mae_context": "mae", "mae_encoder": "mae_encoder"}.get(self.hparams.observation, "resnet")
-        dec = type(self.decoder).__name__.replace("Decoder", "").lower()
+        per_view = isinstance(self.decoder, PerViewDecoder)
+        one = self.decoder.heads[0] if per_view else self.decoder
+        dec = type(one).__name__.replace("Decoder", "").lower()
+        dec += "_per_view" if per_view else ""
         views = "select" if self.selecting else "+".join(self.views)
         return f"{obs}/{dec}/{views}"
 
@@ -466,13 +483,14 @@ class PolicyModule(L.LightningModule):
         if not self.selecting:
             ids = self.view_ids.expand(b, -1)
             context = self.observation(to_float(raw[:, self.view_ids]), ids, qpos, keys=keys)
-            out["action"], logs = self.decoder.loss(context, qpos, actions, is_pad)
+            one = ids[:, 0] if ids.shape[1] == 1 else None
+            out["action"], logs = self.decoder.loss(context, qpos, actions, is_pad, view=one)
             total = out["action"]
         else:
             # Step 1: a uniformly drawn view v_t gives C_t and L_action(t).
             v_t = torch.randint(len(self.cameras), (b,), device=raw.device)
             context = self.observation(to_float(raw[arange, v_t]).unsqueeze(1), v_t[:, None], qpos, keys=keys)
-            out["action"], logs = self.decoder.loss(context, qpos, actions, is_pad)
+            out["action"], logs = self.decoder.loss(context, qpos, actions, is_pad, view=v_t)
             nxt = self._next_chunk(batch)
             choice = None
             if int(self.stage) >= 2:
@@ -489,7 +507,7 @@ class PolicyModule(L.LightningModule):
                 # Stage one: a uniformly drawn next view, the selector frozen and unused.
                 choice = torch.randint(len(self.cameras), (b,), device=raw.device)
                 out["next_action"], _ = self.decoder.loss(
-                    nxt.context_of(choice), nxt.qpos, nxt.actions, nxt.is_pad
+                    nxt.context_of(choice), nxt.qpos, nxt.actions, nxt.is_pad, view=choice
                 )
             total = out["action"] + self.hparams.lambda1 * out.get("next_action", 0.0)
             if "selector_loss" in out:  # trains psi only (its input is detached)
@@ -602,7 +620,8 @@ class PolicyModule(L.LightningModule):
             from the context and the predicted chunk (ground truth is not available at run time).
         """
         context = self.observation(views, view_ids, qpos)
-        chunk = self.decoder.sample(context, qpos, generator=generator)
+        one = view_ids[:, 0] if view_ids.shape[1] == 1 else None
+        chunk = self.decoder.sample(context, qpos, generator=generator, view=one)
         next_view = None
         if self.selecting:
             next_view = self.selector(context, chunk).argmax(-1)

@@ -221,7 +221,9 @@ def test_plan_of_the_selection_and_fast_tables():
         "mae_agnostic",
         "mae_agnostic_mark",
         "mae_agnostic_t",
+        "mae_agnostic_heads",
         "mae_select_cf",
+        "mae_select_cf_heads",
         "mae_select_cf_all",
         "mae_select_ctx",
         "f_mae_diffusion_top",
@@ -229,7 +231,9 @@ def test_plan_of_the_selection_and_fast_tables():
         "f_mae_agnostic",
         "f_mae_agnostic_mark",
         "f_mae_agnostic_t",
+        "f_mae_agnostic_heads",
         "f_mae_select_cf",
+        "f_mae_select_cf_heads",
         "f_mae_select_cf_all",
         "f_mae_select_ctx",
     ]
@@ -237,6 +241,9 @@ def test_plan_of_the_selection_and_fast_tables():
     assert rows["mae_agnostic"].evals == ("top", "left")  # a view-agnostic policy is judged per camera
     assert "--model.init_args.stage_two_at=1.0" in rows["mae_agnostic"].args
     assert "--model.init_args.lambda1=0.0" in rows["mae_agnostic_t"].args and rows["mae_agnostic_t"].evals
+    heads = "--model.init_args.decoder_per_view=true"
+    assert heads in rows["mae_agnostic_heads"].args and rows["mae_agnostic_heads"].evals == ("top", "left")
+    assert heads in rows["mae_select_cf_heads"].args and not rows["mae_select_cf_heads"].evals
     assert set(reproduce.FAST) <= set(rows["f_mae_select_ctx"].args)
     assert not set(reproduce.FAST) & set(rows["mae_select_cf"].args)
 

@@ -246,3 +246,70 @@ def test_act_defaults_are_acts():
     layer = model.decoder.layers[0]
     assert layer.linear1.out_features == 3200 and layer.self_attn.embed_dim == 512
     assert layer.self_attn.num_heads == 8
+
+
+@pytest.mark.parametrize("name", sorted(DECODERS))
+def test_per_view_decoder_routes_each_sample_to_its_cameras_head(name):
+    """Sample i is decoded by heads[view[i]]: its loss and chunk are that head's, its gradient reaches
+    that head only, and a one-camera batch is exactly the head's own draw (common random numbers)."""
+    from maeselect.models.decoders.per_view import PerViewDecoder
+
+    heads = [make(name), make(name)]
+    torch.manual_seed(1)
+    for p in heads[1].parameters():  # distinct heads, so routing to the wrong one shows
+        p.data.add_(0.1 * torch.randn_like(p))
+    dec = PerViewDecoder(heads)
+    context, qpos, actions, is_pad = batch()
+    view = torch.tensor([0, 1, 1, 0, 1, 0])
+    per_sample, _ = dec.loss(context, qpos, actions, is_pad, reduction="none", view=view,
+                             generator=torch.Generator().manual_seed(3))
+    for v in (0, 1):
+        rows = (view == v).nonzero(as_tuple=True)[0]
+        g = torch.Generator().manual_seed(3)
+        if v == 1:  # head 1 draws after head 0 has drawn for its samples
+            heads[0].loss(context[view == 0], qpos[view == 0], actions[view == 0], is_pad[view == 0],
+                          generator=g, reduction="none")
+        own, _ = heads[v].loss(context[rows], qpos[rows], actions[rows], is_pad[rows], generator=g,
+                               reduction="none")
+        assert torch.allclose(per_sample[rows], own)
+    # The batch mean is the mean over every non-padded step, as one decoder's is (ACT's KL term is
+    # weighted by the same step counts, so only the diffusion loss is that mean exactly).
+    mean, _ = dec.loss(context, qpos, actions, is_pad, view=view, generator=torch.Generator().manual_seed(3))
+    steps = (~is_pad).sum(-1).float()
+    if name == "diffusion":
+        assert torch.allclose(mean, (per_sample * steps).sum() / steps.sum(), atol=1e-6)
+    # One camera: exactly that head, same random numbers.
+    only, _ = dec.loss(context, qpos, actions, is_pad, reduction="none", view=torch.ones(B, dtype=torch.long),
+                       generator=torch.Generator().manual_seed(4))
+    ref, _ = heads[1].loss(context, qpos, actions, is_pad, reduction="none",
+                           generator=torch.Generator().manual_seed(4))
+    assert torch.equal(only, ref)
+    # Gradient of camera-0 samples reaches head 0 only.
+    dec.zero_grad(set_to_none=True)
+    zero = torch.zeros(B, dtype=torch.long)
+    dec.loss(context, qpos, actions, is_pad, view=zero)[0].backward()
+    assert all(p.grad is None for p in heads[1].parameters())
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in heads[0].parameters())
+    # Chunks: each sample's from its head.
+    dec.eval()
+    chunks = dec.sample(context, qpos, generator=torch.Generator().manual_seed(7), view=view)
+    for v in (0, 1):
+        rows = view == v
+        if name == "act":  # deterministic: the head alone gives the same chunk
+            assert torch.allclose(chunks[rows], heads[v].sample(context[rows], qpos[rows]), atol=1e-6)
+    assert chunks.shape == (B, T, A) and torch.isfinite(chunks).all()
+    first = view == 0
+    assert not torch.allclose(chunks[first][:1], heads[1].sample(context[first][:1], qpos[first][:1]))
+
+
+def test_per_view_decoder_refuses_a_missing_or_unknown_camera():
+    from maeselect.models.decoders.per_view import PerViewDecoder
+
+    dec = PerViewDecoder([make("act"), make("act")])
+    context, qpos, actions, is_pad = batch()
+    with pytest.raises(ValueError, match="needs the camera of every sample"):
+        dec.loss(context, qpos, actions, is_pad)
+    with pytest.raises(ValueError, match=r"view indices must be in \[0, 2\)"):
+        dec.sample(context, qpos, view=torch.full((B,), 2))
+    with pytest.raises(ValueError, match="head 1 has sizes"):
+        PerViewDecoder([make("act"), DECODERS["act"](D, S, A, T + 1, **TINY["act"])])

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from policy_parts import make_batch, make_module
+from policy_parts import CAMERAS, make_batch, make_module
 
 
 def _grads(module, loss: torch.Tensor) -> dict[str, torch.Tensor | None]:
@@ -140,3 +140,27 @@ def test_state_dropout_hides_qpos_in_training_only():
     assert 0 < int(same.sum()) < 8
     with pytest.raises(ValueError, match="state_dropout must be in"):
         make_module(select=False, views=["top"], state_dropout=1.5)
+
+
+def test_decoder_per_view_trains_each_camera_on_its_own_samples():
+    """decoder_per_view: the camera drawn for a sample picks the decoder that learns from it; a
+    fixed-view baseline of several cameras cannot have one."""
+    torch.manual_seed(0)
+    module = make_module(decoder_per_view=True, lambda1=0.0)
+    heads = module.decoder.heads
+    assert len(heads) == len(CAMERAS)
+
+    def trained(b: int) -> list[bool]:
+        out = module.losses(make_batch(b=b))
+        module.zero_grad(set_to_none=True)
+        out["action"].backward()
+        return [any(p.grad is not None and p.grad.abs().sum() > 0 for p in h.parameters()) for h in heads]
+
+    assert sum(trained(1)) == 1  # one sample, one camera: only its decoder learns
+    assert all(trained(8))  # (seeded) both cameras drawn: both learn
+    with pytest.raises(ValueError, match="decoder_per_view needs one camera a sample"):
+        make_module(select=False, views=list(CAMERAS), decoder_per_view=True)
+    single = make_module(select=False, views=[CAMERAS[1]], decoder_per_view=True)
+    single.losses(make_batch(pairs=False))["total"].backward()
+    assert all(p.grad is None for p in single.decoder.heads[0].parameters())
+    assert any(p.grad is not None for p in single.decoder.heads[1].parameters())

@@ -72,6 +72,17 @@ def test_camera_losses_use_common_random_numbers(decoder):
     per_sample, _ = dec.loss(ctx, qpos, actions, full, generator=g, reduction="none")
     mean, _ = dec.loss(ctx, qpos, actions, full, generator=torch.Generator().manual_seed(3))
     assert per_sample.shape == (6,) and torch.allclose(per_sample.mean(), mean)
+    # With a decoder per camera, camera v's loss is its own decoder's, with the same random numbers.
+    from maeselect.models.decoders.per_view import PerViewDecoder
+
+    second = DECODERS[decoder](context_dim=16, state_dim=S, action_dim=A, chunk_size=T)
+    heads = PerViewDecoder([dec, second])
+    per_cam = Counterfactual().camera_losses(heads, torch.stack([ctx, ctx], dim=1), nxt, seed=5)
+    for v, head in enumerate((dec, second)):
+        own, _ = head.loss(ctx, qpos, actions, is_pad, generator=torch.Generator().manual_seed(5),
+                           reduction="none")
+        assert torch.equal(per_cam[:, v], own)
+    assert not torch.equal(per_cam[:, 0], per_cam[:, 1])
 
 
 def test_counterfactual_target_and_train_views():

@@ -135,6 +135,7 @@ class ACTDecoder(ActionDecoder):
         is_pad: torch.Tensor,
         generator: torch.Generator | None = None,
         reduction: str = "mean",
+        view: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """L1 on the non-padded steps + ``kl_weight`` * KL; logs ``l1`` and ``kl``."""
         self.check_inputs(context, qpos, actions, is_pad)
@@ -150,7 +151,11 @@ class ACTDecoder(ActionDecoder):
 
     @torch.no_grad()
     def sample(
-        self, context: torch.Tensor, qpos: torch.Tensor, generator: torch.Generator | None = None
+        self,
+        context: torch.Tensor,
+        qpos: torch.Tensor,
+        generator: torch.Generator | None = None,
+        view: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """The chunk (B, T, A) at z = 0; deterministic, so ``generator`` is accepted and unused."""
         self.check_inputs(context, qpos)

@@ -53,6 +53,7 @@ class ActionDecoder(nn.Module, abc.ABC):
         is_pad: torch.Tensor,
         generator: torch.Generator | None = None,
         reduction: str = "mean",
+        view: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """Training loss of one chunk.
 
@@ -66,6 +67,9 @@ class ActionDecoder(nn.Module, abc.ABC):
                 the cameras of one chunk are compared with common random numbers.
             reduction: ``mean`` (a scalar, the mean over every non-padded step of the batch) or
                 ``none`` (B,): each sample's own mean over its non-padded steps.
+            view: optional (B,) camera index each sample's context was seen from (one camera a
+                sample). A single decoder serves every camera and ignores it;
+                :class:`~maeselect.models.decoders.per_view.PerViewDecoder` routes by it.
 
         Returns:
             ``(loss, logs)``: the loss to minimise and named scalar parts of it (detached) for logging.
@@ -73,11 +77,15 @@ class ActionDecoder(nn.Module, abc.ABC):
 
     @abc.abstractmethod
     def sample(
-        self, context: torch.Tensor, qpos: torch.Tensor, generator: torch.Generator | None = None
+        self,
+        context: torch.Tensor,
+        qpos: torch.Tensor,
+        generator: torch.Generator | None = None,
+        view: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """An action chunk (B, T, A), normalised, for ``context`` (B, N, D) and ``qpos`` (B, S).
 
-        The same ``generator`` state gives the same chunk.
+        The same ``generator`` state gives the same chunk. ``view``: as in :meth:`loss`.
         """
 
     def check_inputs(

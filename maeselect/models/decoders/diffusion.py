@@ -169,6 +169,7 @@ class DiffusionDecoder(ActionDecoder):
         is_pad: torch.Tensor,
         generator: torch.Generator | None = None,
         reduction: str = "mean",
+        view: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """MSE to the noise (or, with ``prediction_type: sample``, to the clean chunk) on the non-padded
         steps; see :meth:`ActionDecoder.loss`."""
@@ -190,6 +191,7 @@ class DiffusionDecoder(ActionDecoder):
         context: torch.Tensor,
         qpos: torch.Tensor,
         generator: torch.Generator | None = None,
+        view: torch.Tensor | None = None,
         num_inference_steps: int | None = None,
     ) -> torch.Tensor:
         """DDIM sampling (eta = 0) from Gaussian noise drawn with ``generator``: (B, T, A) in [-1, 1].

@@ -65,8 +65,10 @@ class Counterfactual(ViewObjective):
         losses = []
         for view in range(v):
             g = torch.Generator().manual_seed(seed)
+            seen = torch.full((b,), view, dtype=torch.long, device=candidates.device)
             loss, _ = decoder.loss(
-                candidates[:, view], nxt.qpos, nxt.actions, nxt.is_pad, generator=g, reduction="none"
+                candidates[:, view], nxt.qpos, nxt.actions, nxt.is_pad, generator=g, reduction="none",
+                view=seen,
             )
             losses.append(loss)
         return torch.stack(losses, dim=1)

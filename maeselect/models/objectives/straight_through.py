@@ -51,6 +51,6 @@ class StraightThrough(ViewObjective):
         else:
             candidates = nxt.contexts()  # (B, V, N, D)
             next_context = (y.to(candidates.dtype)[:, :, None, None] * candidates).sum(dim=1)
-        loss, _ = decoder.loss(next_context, nxt.qpos, nxt.actions, nxt.is_pad)
+        loss, _ = decoder.loss(next_context, nxt.qpos, nxt.actions, nxt.is_pad, view=choice)
         p_chosen = probs.gather(1, choice[:, None]).mean().detach()
         return Selection(loss, choice.detach(), logs={"p_chosen": p_chosen})

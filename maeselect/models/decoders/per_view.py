@@ -1,0 +1,114 @@
+"""One action decoder per camera: pi_theta^v, chosen by the camera each context was seen from.
+
+MAE-Select needs one policy that acts from whichever camera the selector picked. With one shared
+decoder that policy was far weaker than a one-camera policy given the same camera (BENCHMARKS.md,
+issue 18: on box_in_bin_disturbance it reached the box in 4-6% of episodes given ``left``, where
+MAE-Diffusion on ``left`` alone reached it in 96-100%). ``PerViewDecoder`` keeps the MV-MAE (phi)
+and the selector (psi) shared and gives every camera its own decoder: sample i's loss and chunk
+come from ``heads[view[i]]``. The selector still chooses among cameras; what it chooses is now
+also which decoder acts.
+
+It is an option of the policy module (``decoder_per_view: true``), built from the configured
+decoder once per camera; with it the decoder parameters grow V-fold and the compute per sample
+stays that of one decoder. Off by default: the paper shares one decoder.
+
+Randomness: samples are routed in camera order, each head drawing from ``generator`` for its own
+samples. When the whole batch has one camera (the counterfactual objective's passes, evaluation
+with a fixed camera) this is exactly the head's own draw, so common random numbers still hold.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from maeselect.models.decoders.base import ActionDecoder
+
+
+class PerViewDecoder(ActionDecoder):
+    """``heads[v]`` decodes the samples seen from camera v.
+
+    Args:
+        heads: one decoder per camera, in the policy's camera order (V >= 1), all of one width.
+    """
+
+    def __init__(self, heads: list[ActionDecoder]):
+        if not heads:
+            raise ValueError("PerViewDecoder needs at least one head")
+        first = heads[0]
+        super().__init__(first.context_dim, first.state_dim, first.action_dim, first.chunk_size)
+        for i, h in enumerate(heads):
+            dims = (h.context_dim, h.state_dim, h.action_dim, h.chunk_size)
+            if dims != (first.context_dim, first.state_dim, first.action_dim, first.chunk_size):
+                raise ValueError(f"PerViewDecoder: head {i} has sizes {dims}, head 0 has those of {first}")
+        self.heads = nn.ModuleList(heads)
+
+    def _groups(self, view: torch.Tensor | None, b: int) -> list[tuple[int, torch.Tensor | None]]:
+        """``(camera, rows)`` for every camera present in ``view`` (B,); rows None = the whole batch."""
+        if view is None:
+            raise ValueError(
+                "PerViewDecoder needs the camera of every sample (view=(B,) indices): it routes each "
+                "to that camera's decoder; a policy that sees several cameras at once cannot use it"
+            )
+        if view.shape != (b,):
+            raise ValueError(f"PerViewDecoder: view must be ({b},); got {tuple(view.shape)}")
+        if b and (int(view.min()) < 0 or int(view.max()) >= len(self.heads)):
+            raise ValueError(
+                f"PerViewDecoder: view indices must be in [0, {len(self.heads)}); got {view.tolist()}"
+            )
+        present = torch.unique(view).tolist()
+        if len(present) == 1:
+            return [(int(present[0]), None)]
+        return [(int(v), (view == v).nonzero(as_tuple=True)[0]) for v in present]
+
+    def loss(
+        self,
+        context: torch.Tensor,
+        qpos: torch.Tensor,
+        actions: torch.Tensor,
+        is_pad: torch.Tensor,
+        generator: torch.Generator | None = None,
+        reduction: str = "mean",
+        view: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Each head's loss on its samples. ``mean``: the heads' means weighted by their non-padded
+        steps, which is the one-decoder mean over the batch's steps; ``none``: (B,) in batch order."""
+        b = context.shape[0]
+        groups = self._groups(view, b)
+        if len(groups) == 1:
+            return self.heads[groups[0][0]].loss(context, qpos, actions, is_pad, generator, reduction)
+        parts, logs, weights = [], {}, []
+        for v, rows in groups:
+            loss, part_logs = self.heads[v].loss(
+                context[rows], qpos[rows], actions[rows], is_pad[rows], generator, reduction
+            )
+            parts.append((rows, loss))
+            weights.append((~is_pad[rows]).sum().to(context.dtype).clamp(min=1.0))
+            for k, val in part_logs.items():
+                logs.setdefault(k, []).append(val)
+        if reduction == "none":
+            out = parts[0][1].new_zeros(b)
+            for rows, loss in parts:
+                out = out.index_copy(0, rows, loss)
+            return out, {}
+        w = torch.stack(weights) / torch.stack(weights).sum()
+        total = sum(wi * loss for wi, (_, loss) in zip(w, parts, strict=True))
+        return total, {k: sum(wi * x for wi, x in zip(w, vals, strict=True)) for k, vals in logs.items()}
+
+    def sample(
+        self,
+        context: torch.Tensor,
+        qpos: torch.Tensor,
+        generator: torch.Generator | None = None,
+        view: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """(B, T, A): each sample's chunk from its camera's head."""
+        b = context.shape[0]
+        groups = self._groups(view, b)
+        if len(groups) == 1:
+            return self.heads[groups[0][0]].sample(context, qpos, generator=generator)
+        out = context.new_zeros(b, self.chunk_size, self.action_dim)
+        for v, rows in groups:
+            chunk = self.heads[v].sample(context[rows], qpos[rows], generator=generator)
+            out = out.index_copy(0, rows, chunk)
+        return out
