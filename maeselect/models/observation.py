@@ -37,7 +37,8 @@ class ObservationEncoder(nn.Module):
 
     out_dim: int
     frozen: bool = False
-    """True when nothing in the encoder trains (its contexts carry no gradient)."""
+    """True when the image encoder does not train: its contexts are computed without gradient, and
+    there is no backward through it (a ``mark_visible`` vector added afterwards still trains)."""
 
     def forward(
         self,
