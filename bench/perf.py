@@ -2,11 +2,16 @@
 
 Measured in one run, side by side, on this machine:
 
-1. training samples/s of each entry of ``ENTRIES`` at the CPU size (``--paper`` adds the paper size),
-   and inference latency per chunk (median, p95) against the chunk's duration (T / 50 Hz: the time
-   the robot takes to execute it), via ``bench/policy_speed.measure``;
-2. the targets of ``TARGETS``, each a ratio of two entries of the same run (MAE-Select's cost per
-   sample over MAE-Diffusion's, with the paper's gradients: at most 2.2);
+1. training samples/s of each entry of ``ENTRIES`` and inference latency per chunk (median, p95)
+   against the chunk's duration (T / 50 Hz: the time the robot takes to execute it), via
+   ``bench/policy_speed.measure_side_by_side``: the entries take turns, one step each per round,
+   so a change in the machine's load falls on all of them alike. Two CPU sizes: ``cpu``
+   (``configs/cpu.yaml`` on the experiment configs: chunk 100, decoder dropout 0.1) and ``tables``
+   (the same with the CPU tables' chunk and decoder settings from ``bench/repro_cpu.yaml``:
+   chunk 20, no dropout, clean-chunk prediction, the ResNet baselines' token trunk); ``--paper``
+   adds the paper size;
+2. the targets of ``TARGETS`` at each CPU size, each a ratio of two entries of the same run
+   (MAE-Select's cost per sample over MAE-Diffusion's, with the paper's gradients: at most 2.2);
 3. loader throughput divided by what MAE-Select consumes in training (target >= 4): the real
    ``ChunkDataModule`` (RAM cache, 0 workers, batch 32, chunk pairs) over freshly collected 72 px
    ``box_in_bin`` episodes, against MAE-Select's CPU-size training samples/s;
@@ -42,7 +47,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-from policy_speed import measure  # noqa: E402
+import yaml  # noqa: E402
+from policy_speed import measure_side_by_side  # noqa: E402
 
 from maeselect.eval.report import write_json  # noqa: E402
 
@@ -122,8 +128,20 @@ def with_chunk_budget(row: dict) -> dict:
     }
 
 
-def targets(rows: list[dict]) -> dict:
-    sps = {r["method"]: r["train_samples_per_s"] for r in rows if r["size"] == "cpu"}
+def tables_overrides(config: str) -> tuple[str, ...]:
+    """CLI overrides that give an entry the CPU tables' size (``bench/repro_cpu.yaml``)."""
+    size = yaml.safe_load((ROOT / "bench" / "repro_cpu.yaml").read_text())
+    data = size["policy"]["data"]["init_args"]
+    out = [f"--data.init_args.chunk_size={data['chunk_size']}"]
+    out += [f"--model.init_args.decoder.init_args.{k}={v}" for k, v in size["diffusion"].items()]
+    if config == "dp":  # the ResNet rows' trunk of the tables
+        resnet = ", ".join(f"{k}: {v}" for k, v in size["resnet"]["diffusion"].items())
+        out.append(f"--model.init_args.resnet={{{resnet}}}")
+    return tuple(out)
+
+
+def targets(rows: list[dict], size: str = "cpu") -> dict:
+    sps = {r["method"]: r["train_samples_per_s"] for r in rows if r["size"] == size}
     out = {}
     for t in TARGETS:
         if t.numerator in sps and t.denominator in sps:
@@ -304,17 +322,18 @@ def main(argv: list[str] | None = None) -> int:
         tmp = Path(tmp)
         data = tmp / "data"
         collect(TASK, data, episodes=4, image_size=72, seed=0, workers=1, progress=False)
-        rows = [measure(e.config, True, 32, 5, 20, device, e.args, e.key) for e in ENTRIES]
+        entries = [(e.config, e.args, e.key) for e in ENTRIES]
+        rows = measure_side_by_side(entries, True, 32, 5, 20, device)
+        tables = [(c, (*tables_overrides(c), *a), k) for c, a, k in entries]
+        rows += [{**r, "size": "tables"} for r in measure_side_by_side(tables, True, 32, 5, 20, device)]
         if args.paper:
             reps = 20 if device.type == "cuda" else 3
-            rows += [
-                measure(
-                    e.config, False, args.batch_paper, 2 if reps == 3 else 10, reps, device, e.args, e.key
-                )
-                for e in ENTRIES
-            ]
+            rows += measure_side_by_side(
+                entries, False, args.batch_paper, 2 if reps == 3 else 10, reps, device
+            )
         result["training_and_latency"] = [with_chunk_budget(r) for r in rows]
         result["targets"] = targets(rows)
+        result["targets_tables_size"] = targets(rows, "tables")
         consume = next(
             r["train_samples_per_s"] for r in rows if r["method"] == "mae_select" and r["size"] == "cpu"
         )

@@ -26,6 +26,7 @@ import sys
 import time
 import warnings
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -91,6 +92,87 @@ def sync(device) -> None:
         torch.cuda.synchronize()
 
 
+@dataclass
+class _Bench:
+    """One measured model: its optimiser, a fixed batch, and the step and chunk times collected."""
+
+    method: str
+    extra: tuple[str, ...]
+    label: str
+    model: torch.nn.Module
+    opt: torch.optim.Optimizer
+    x: dict
+    steps: list[float] = field(default_factory=list)
+    latency: list[float] = field(default_factory=list)
+
+
+def _prepare(method: str, cpu: bool, batch: int, device, extra: Sequence[str], label: str | None) -> _Bench:
+    model, _ = build(method, cpu, extra)
+    model.normalizer.load_stats(stats_for(model))
+    model.to(device)
+    if model.selecting:
+        model.set_stage(2)
+    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-4)
+    return _Bench(method, tuple(extra), label or method, model, opt, batch_for(model, batch, device))
+
+
+def _train_step(b: _Bench, device) -> float:
+    b.model.train()
+    sync(device)
+    t0 = time.perf_counter()
+    loss = b.model.losses(b.x)["total"]
+    b.opt.zero_grad(set_to_none=True)
+    loss.backward()
+    b.opt.step()
+    sync(device)
+    return time.perf_counter() - t0
+
+
+def _chunk_latency(b: _Bench, device) -> float:
+    """One ``act`` call on one observation, as the closed loop makes once per chunk."""
+    model = b.model.eval()
+    b1 = {k: v[:1] for k, v in b.x.items()}
+    ids = (
+        model.view_ids.expand(1, -1)
+        if not model.selecting
+        else torch.zeros(1, 1, dtype=torch.long, device=device)
+    )
+    views = b1["images"][:, ids[0]].float() / 255
+    qpos = model.normalizer.normalize("qpos", b1["qpos"])
+    sync(device)
+    t0 = time.perf_counter()
+    model.act(views, ids, qpos)
+    sync(device)
+    return time.perf_counter() - t0
+
+
+def measure_side_by_side(
+    entries: Sequence[tuple[str, Sequence[str], str | None]],
+    cpu: bool,
+    batch: int,
+    steps: int,
+    latency_reps: int,
+    device,
+) -> list[dict]:
+    """Training samples/s and per-chunk latency of each ``(method, extra overrides, label)``.
+
+    The entries take turns, one training step (or one chunk) each per round, so a change of the
+    machine's load during the run falls on all of them alike and their ratios hold; a first round
+    warms each up (allocations, cuDNN autotune) and is not counted."""
+    benches = [_prepare(m, cpu, batch, device, extra, label) for m, extra, label in entries]
+    for i in range(steps + 1):
+        for b in benches:
+            t = _train_step(b, device)
+            if i:
+                b.steps.append(t)
+    for i in range(latency_reps + 1):
+        for b in benches:
+            t = _chunk_latency(b, device)
+            if i:
+                b.latency.append(t)
+    return [_row(b, cpu, batch, device) for b in benches]
+
+
 def measure(
     method: str,
     cpu: bool,
@@ -101,55 +183,24 @@ def measure(
     extra: Sequence[str] = (),
     label: str | None = None,
 ) -> dict:
-    """Training samples/s and per-chunk latency of ``method`` (``extra``: CLI overrides; ``label``: the
-    row's name, default ``method``)."""
-    model, data = build(method, cpu, extra)
-    model.normalizer.load_stats(stats_for(model))
-    model.to(device)
-    if model.selecting:
-        model.set_stage(2)
-    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-4)
-    x = batch_for(model, batch, device)
-    model.train()
-    times = []
-    for i in range(steps + 1):  # the first step warms up (allocations, cuDNN autotune)
-        sync(device)
-        t0 = time.perf_counter()
-        loss = model.losses(x)["total"]
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        sync(device)
-        if i:
-            times.append(time.perf_counter() - t0)
-    model.eval()
-    b1 = {k: v[:1] for k, v in x.items()}
-    ids = (
-        model.view_ids.expand(1, -1)
-        if not model.selecting
-        else torch.zeros(1, 1, dtype=torch.long, device=device)
-    )
-    views = b1["images"][:, ids[0]].float() / 255
-    qpos = model.normalizer.normalize("qpos", b1["qpos"])
-    lat = []
-    for i in range(latency_reps + 1):
-        sync(device)
-        t0 = time.perf_counter()
-        model.act(views, ids, qpos)
-        sync(device)
-        if i:
-            lat.append(time.perf_counter() - t0)
-    lat.sort()
+    """Training samples/s and per-chunk latency of ``method`` alone (``extra``: CLI overrides;
+    ``label``: the row's name, default ``method``)."""
+    return measure_side_by_side([(method, extra, label)], cpu, batch, steps, latency_reps, device)[0]
+
+
+def _row(b: _Bench, cpu: bool, batch: int, device) -> dict:
+    lat = sorted(b.latency)
+    model = b.model
     return {
-        "method": label or method,
-        "config": method,
-        "overrides": list(extra),
+        "method": b.label,
+        "config": b.method,
+        "overrides": list(b.extra),
         "size": "cpu" if cpu else "paper",
         "image_size": int(model.hparams.image_size),
         "chunk_size": int(model.hparams.chunk_size),
         "params_m": round(sum(p.numel() for p in model.parameters()) / 1e6, 2),
         "batch": batch,
-        "train_samples_per_s": round(batch * len(times) / sum(times), 2),
+        "train_samples_per_s": round(batch * len(b.steps) / sum(b.steps), 2),
         "latency_ms_median": round(1000 * statistics.median(lat), 1),
         "latency_ms_p95": round(1000 * lat[min(len(lat) - 1, int(0.95 * len(lat)))], 1),
         "peak_mem_mb": round(torch.cuda.max_memory_allocated() / 2**20) if device.type == "cuda" else None,

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "bench"))
@@ -99,3 +100,31 @@ def test_perf_targets_divide_two_entries_of_one_run():
     assert t["ratio"] == 2.5 and t["bound"] == 2.2 and not t["met"]
     row = perf.with_chunk_budget({"chunk_size": 20, "latency_ms_median": 100.0})
     assert row["chunk_duration_ms"] == 400.0 and row["latency_over_chunk_duration"] == 0.25
+
+
+def test_speed_entries_take_turns_so_their_ratios_share_the_load(monkeypatch):
+    """measure_side_by_side runs one step of each entry per round (real models, real steps), so a
+    load change during the run falls on every entry; its rows carry each entry's own figures."""
+    import policy_speed
+
+    order = []
+    step = policy_speed._train_step
+
+    def recorded(b, device):
+        order.append(b.label)
+        return step(b, device)
+
+    monkeypatch.setattr(policy_speed, "_train_step", recorded)
+    small = ("--data.init_args.chunk_size=4",)
+    rows = policy_speed.measure_side_by_side(
+        [("mae_diffusion", small, "a"), ("mae_select", small, "b")], True, 2, 2, 1, torch.device("cpu")
+    )
+    assert order == ["a", "b"] * 3  # a warm-up round, then two counted rounds
+    assert [r["method"] for r in rows] == ["a", "b"] and all(r["train_samples_per_s"] > 0 for r in rows)
+    assert rows[0]["chunk_size"] == 4 and rows[1]["latency_ms_median"] > 0
+    tables = perf.tables_overrides("dp")
+    assert "--data.init_args.chunk_size=20" in tables
+    assert "--model.init_args.decoder.init_args.prediction_type=sample" in tables
+    assert any(a.startswith("--model.init_args.resnet={") and "spatial: tokens" in a for a in tables)
+    t = perf.targets([{**r, "size": "tables"} for r in rows], "tables")
+    assert t == {}  # no entry of TARGETS is named a or b
