@@ -152,8 +152,9 @@ def perf(d: dict) -> list[str]:
                 f"| {r['latency_ms_median']} / {r['chunk_duration_ms']:.0f} ms = "
                 f"{r['latency_over_chunk_duration']:.2f} | < 1 |"
             )
-    for t in d.get("targets", {}).values():
-        lines.append(f"| {t['what']} | {t['ratio']} | <= {t['bound']} |")
+    for key, size in (("targets", "CPU size, T=100"), ("targets_tables_size", "the tables' size, T=20")):
+        for t in d.get(key, {}).values():
+            lines.append(f"| {t['what']} ({size}) | {t['ratio']} | <= {t['bound']} |")
     for task, c in d.get("collection", {}).items():
         if task != "source":
             lines.append(
