@@ -842,8 +842,10 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
         done = sum(results["rows"].get(x.key, {}).get("settings") == wanted(x) for x in todo)
         # wall time per finished row (rows side by side included) times the rows left
         left = (time.perf_counter() - t_start) / done * (len(todo) - done)
+        evals = res.get("view_evals") or {"": res}  # a view-agnostic row: each camera's score
+        score = ", ".join(f"{v} {e['successes']}/{e['n_episodes']}".strip() for v, e in evals.items())
         say(
-            f"  done  {r.key}: {res['successes']}/{res['n_episodes']} in {time.perf_counter() - t0:.0f} s "
+            f"  done  {r.key}: {score} in {time.perf_counter() - t0:.0f} s "
             f"({done}/{len(todo)}; about {left / 60:.0f} min left)"
         )
 

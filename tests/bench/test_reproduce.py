@@ -248,9 +248,12 @@ def test_plan_of_the_selection_and_fast_tables():
     assert not set(reproduce.FAST) & set(rows["mae_select_cf"].args)
 
 
-def test_fast_view_agnostic_row_is_evaluated_on_each_camera(toy):
+def test_fast_view_agnostic_row_is_evaluated_on_each_camera(toy, capsys):
     res = run(toy, "--task", "pick_up_cup", "--tables", "fast", "--rows", "f_mae_agnostic")
     r = res["rows"]["f_mae_agnostic"]
+    # The progress line gives each camera's score, not the first camera's alone.
+    done = [line for line in capsys.readouterr().out.splitlines() if "done  f_mae_agnostic" in line]
+    assert done and "front " in done[0] and "wrist " in done[0]
     assert "freeze_mae=true" in r["command"] and "context_cache=true" in r["command"]
     assert set(r["view_evals"]) == {"front", "wrist"}
     for cam, ev in r["view_evals"].items():
