@@ -189,59 +189,29 @@ def plan(task: str, tables: list[str]) -> Plan:
             # The selector never trains here; on the frozen path its (unused) estimator must still be one
             # that needs no backward through the MV-MAE.
             unused = (f"{m}objective_args={{space: context}}",) if fast else ()
-            p.rows.append(
-                Row(
-                    f"{pre}mae_agnostic",
-                    table,
-                    "mae_select",
-                    f"One policy for every view{tag}",
-                    None,
-                    (*fast, *unused, f"{m}stage_two_at=1.0"),
-                    "select",
-                    tuple(cams),
+            # The one policy for every view (the selector never switched on), alone and with each
+            # candidate fix of what sharing it costs: the seen view's context tokens flagged for the
+            # decoder (mark_visible); chunk t alone (lambda1 = 0: whether the paper's weight on chunk
+            # t+T, which never starts before step T, costs the first moves); a decoder per camera
+            # (decoder_per_view: whether sharing the decoder costs the long moves).
+            for suffix, label, opt in (
+                ("", "", ()),
+                ("_mark", ", seen view marked", (f"{m}mark_visible=true",)),
+                ("_t", ", chunk t only", (f"{m}lambda1=0.0",)),
+                ("_heads", ", a decoder per camera", (f"{m}decoder_per_view=true",)),
+            ):
+                p.rows.append(
+                    Row(
+                        f"{pre}mae_agnostic{suffix}",
+                        table,
+                        "mae_select",
+                        f"One policy for every view{label}{tag}",
+                        None,
+                        (*fast, *unused, f"{m}stage_two_at=1.0", *opt),
+                        "select",
+                        tuple(cams),
+                    )
                 )
-            )
-            # The same with the seen view's context tokens flagged for the decoder (mark_visible).
-            p.rows.append(
-                Row(
-                    f"{pre}mae_agnostic_mark",
-                    table,
-                    "mae_select",
-                    f"One policy for every view, seen view marked{tag}",
-                    None,
-                    (*fast, *unused, f"{m}stage_two_at=1.0", f"{m}mark_visible=true"),
-                    "select",
-                    tuple(cams),
-                )
-            )
-            # The same trained on chunk t alone (lambda1 = 0): whether the paper's weight on chunk
-            # t+T, which never starts before step T, is what costs the one policy its first moves.
-            p.rows.append(
-                Row(
-                    f"{pre}mae_agnostic_t",
-                    table,
-                    "mae_select",
-                    f"One policy for every view, chunk t only{tag}",
-                    None,
-                    (*fast, *unused, f"{m}stage_two_at=1.0", f"{m}lambda1=0.0"),
-                    "select",
-                    tuple(cams),
-                )
-            )
-            # The same with a decoder per camera (decoder_per_view): whether sharing the decoder is
-            # what costs the one policy its long moves.
-            p.rows.append(
-                Row(
-                    f"{pre}mae_agnostic_heads",
-                    table,
-                    "mae_select",
-                    f"One policy for every view, a decoder per camera{tag}",
-                    None,
-                    (*fast, *unused, f"{m}stage_two_at=1.0", f"{m}decoder_per_view=true"),
-                    "select",
-                    tuple(cams),
-                )
-            )
             for key, label, opt in (
                 ("cf", "counterfactual, theta on the chosen view", (f"{m}objective=counterfactual",)),
                 (
