@@ -278,6 +278,14 @@ def test_per_view_decoder_routes_each_sample_to_its_cameras_head(name):
     steps = (~is_pad).sum(-1).float()
     if name == "diffusion":
         assert torch.allclose(mean, (per_sample * steps).sum() / steps.sum(), atol=1e-6)
+        # A camera whose samples are all padding adds no steps, so it does not dilute the mean.
+        padded = is_pad.clone()
+        padded[view == 1] = True
+        g = torch.Generator().manual_seed(3)
+        mean_p, _ = dec.loss(context, qpos, actions, padded, view=view, generator=g)
+        own0, _ = heads[0].loss(context[view == 0], qpos[view == 0], actions[view == 0], padded[view == 0],
+                                generator=torch.Generator().manual_seed(3))
+        assert torch.allclose(mean_p, own0, atol=1e-6)
     # One camera: exactly that head, same random numbers.
     only, _ = dec.loss(context, qpos, actions, is_pad, reduction="none", view=torch.ones(B, dtype=torch.long),
                        generator=torch.Generator().manual_seed(4))

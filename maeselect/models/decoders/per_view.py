@@ -35,12 +35,16 @@ class PerViewDecoder(ActionDecoder):
     def __init__(self, heads: list[ActionDecoder]):
         if not heads:
             raise ValueError("PerViewDecoder needs at least one head")
-        first = heads[0]
-        super().__init__(first.context_dim, first.state_dim, first.action_dim, first.chunk_size)
+        def sizes(d: ActionDecoder) -> tuple[int, int, int, int]:
+            return d.context_dim, d.state_dim, d.action_dim, d.chunk_size
+
+        super().__init__(*sizes(heads[0]))
         for i, h in enumerate(heads):
-            dims = (h.context_dim, h.state_dim, h.action_dim, h.chunk_size)
-            if dims != (first.context_dim, first.state_dim, first.action_dim, first.chunk_size):
-                raise ValueError(f"PerViewDecoder: head {i} has sizes {dims}, head 0 has those of {first}")
+            if sizes(h) != sizes(heads[0]):
+                raise ValueError(
+                    f"PerViewDecoder: head {i} has sizes {sizes(h)}, head 0 has {sizes(heads[0])} "
+                    "(context, state, action, chunk)"
+                )
         self.heads = nn.ModuleList(heads)
 
     def _groups(self, view: torch.Tensor | None, b: int) -> list[tuple[int, torch.Tensor | None]]:
@@ -83,7 +87,7 @@ class PerViewDecoder(ActionDecoder):
                 context[rows], qpos[rows], actions[rows], is_pad[rows], generator, reduction
             )
             parts.append((rows, loss))
-            weights.append((~is_pad[rows]).sum().to(context.dtype).clamp(min=1.0))
+            weights.append((~is_pad[rows]).sum().to(context.dtype))
             for k, val in part_logs.items():
                 logs.setdefault(k, []).append(val)
         if reduction == "none":
@@ -91,7 +95,9 @@ class PerViewDecoder(ActionDecoder):
             for rows, loss in parts:
                 out = out.index_copy(0, rows, loss)
             return out, {}
-        w = torch.stack(weights) / torch.stack(weights).sum()
+        # A head whose samples are all padding weighs nothing, as its steps would in one decoder's mean.
+        steps = torch.stack(weights)
+        w = steps / steps.sum().clamp(min=1.0)
         total = sum(wi * loss for wi, (_, loss) in zip(w, parts, strict=True))
         return total, {k: sum(wi * x for wi, x in zip(w, vals, strict=True)) for k, vals in logs.items()}
 
