@@ -87,6 +87,12 @@ def to_float(images: torch.Tensor) -> torch.Tensor:
     return images.float().div_(255.0) if images.dtype == torch.uint8 else images
 
 
+def seen_camera(view_ids: torch.Tensor) -> torch.Tensor | None:
+    """The decoder's ``view`` for ``view_ids`` (B, n): each sample's camera (B,) when it sees one,
+    None when it sees several at once."""
+    return view_ids[:, 0] if view_ids.shape[1] == 1 else None
+
+
 class PolicyModule(L.LightningModule):
     """Trains an action decoder (and, for MAE-Select, a viewpoint selector) on chunk batches.
 
@@ -483,8 +489,7 @@ class PolicyModule(L.LightningModule):
         if not self.selecting:
             ids = self.view_ids.expand(b, -1)
             context = self.observation(to_float(raw[:, self.view_ids]), ids, qpos, keys=keys)
-            one = ids[:, 0] if ids.shape[1] == 1 else None
-            out["action"], logs = self.decoder.loss(context, qpos, actions, is_pad, view=one)
+            out["action"], logs = self.decoder.loss(context, qpos, actions, is_pad, view=seen_camera(ids))
             total = out["action"]
         else:
             # Step 1: a uniformly drawn view v_t gives C_t and L_action(t).
@@ -620,8 +625,7 @@ class PolicyModule(L.LightningModule):
             from the context and the predicted chunk (ground truth is not available at run time).
         """
         context = self.observation(views, view_ids, qpos)
-        one = view_ids[:, 0] if view_ids.shape[1] == 1 else None
-        chunk = self.decoder.sample(context, qpos, generator=generator, view=one)
+        chunk = self.decoder.sample(context, qpos, generator=generator, view=seen_camera(view_ids))
         next_view = None
         if self.selecting:
             next_view = self.selector(context, chunk).argmax(-1)
