@@ -189,17 +189,24 @@ def plan(task: str, tables: list[str]) -> Plan:
             # The selector never trains here; on the frozen path its (unused) estimator must still be one
             # that needs no backward through the MV-MAE.
             unused = (f"{m}objective_args={{space: context}}",) if fast else ()
+            heads = f"{m}decoder_per_view=true"
             # The one policy for every view (the selector never switched on), alone and with each
             # candidate fix of what sharing it costs: the seen view's context tokens flagged for the
             # decoder (mark_visible); chunk t alone (lambda1 = 0: whether the paper's weight on chunk
             # t+T, which never starts before step T, costs the first moves); a decoder per camera
-            # (decoder_per_view: whether sharing the decoder costs the long moves).
+            # (decoder_per_view: whether sharing the decoder costs the long moves); and a decoder per
+            # camera without L_MAE (lambda2 = 0, as a one-camera MAE-Diffusion row trains: whether
+            # reconstructing every view is what still holds phi back). The frozen path has no L_MAE,
+            # so that last row has no frozen twin.
             for suffix, label, opt in (
                 ("", "", ()),
                 ("_mark", ", seen view marked", (f"{m}mark_visible=true",)),
                 ("_t", ", chunk t only", (f"{m}lambda1=0.0",)),
-                ("_heads", ", a decoder per camera", (f"{m}decoder_per_view=true",)),
+                ("_heads", ", a decoder per camera", (heads,)),
+                ("_heads_nomae", ", a decoder per camera, no L_MAE", (heads, f"{m}lambda2=0.0")),
             ):
+                if fast and suffix == "_heads_nomae":
+                    continue
                 p.rows.append(
                     Row(
                         f"{pre}mae_agnostic{suffix}",
@@ -217,7 +224,7 @@ def plan(task: str, tables: list[str]) -> Plan:
                 (
                     "cf_heads",
                     "counterfactual, a decoder per camera",
-                    (f"{m}objective=counterfactual", f"{m}decoder_per_view=true"),
+                    (f"{m}objective=counterfactual", heads),
                 ),
                 (
                     "cf_all",

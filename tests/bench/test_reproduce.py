@@ -222,6 +222,7 @@ def test_plan_of_the_selection_and_fast_tables():
         "mae_agnostic_mark",
         "mae_agnostic_t",
         "mae_agnostic_heads",
+        "mae_agnostic_heads_nomae",
         "mae_select_cf",
         "mae_select_cf_heads",
         "mae_select_cf_all",
@@ -244,6 +245,9 @@ def test_plan_of_the_selection_and_fast_tables():
     heads = "--model.init_args.decoder_per_view=true"
     assert heads in rows["mae_agnostic_heads"].args and rows["mae_agnostic_heads"].evals == ("top", "left")
     assert heads in rows["mae_select_cf_heads"].args and not rows["mae_select_cf_heads"].evals
+    nomae = rows["mae_agnostic_heads_nomae"]
+    assert heads in nomae.args and "--model.init_args.lambda2=0.0" in nomae.args and nomae.evals
+    assert "f_mae_agnostic_heads_nomae" not in rows  # the frozen path has no L_MAE to leave out
     assert set(reproduce.FAST) <= set(rows["f_mae_select_ctx"].args)
     assert not set(reproduce.FAST) & set(rows["mae_select_cf"].args)
 
