@@ -195,9 +195,9 @@ def plan(task: str, tables: list[str]) -> Plan:
             # decoder (mark_visible); chunk t alone (lambda1 = 0: whether the paper's weight on chunk
             # t+T, which never starts before step T, costs the first moves); a decoder per camera
             # (decoder_per_view: whether sharing the decoder costs the long moves); and a decoder per
-            # camera without L_MAE (lambda2 = 0, as a one-camera MAE-Diffusion row trains: whether
-            # reconstructing every view is what still holds phi back). The frozen path has no L_MAE,
-            # so that last row has no frozen twin.
+            # camera without L_MAE (lambda2 = 0: whether reconstructing every view, which the
+            # MAE-Diffusion rows train with too, holds back a phi that serves every camera). The
+            # frozen path has no L_MAE, so that last row has no frozen twin.
             for suffix, label, opt in (
                 ("", "", ()),
                 ("_mark", ", seen view marked", (f"{m}mark_visible=true",)),
