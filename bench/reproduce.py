@@ -292,6 +292,15 @@ def size(task: str | None = None) -> dict:
     return s
 
 
+def file_sha256(path: Path) -> str:
+    """The first 16 hex digits of a file's SHA-256 (to tell checkpoints apart, not to secure them)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:16]
+
+
 def digest(obj) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()[:12]
 
@@ -682,6 +691,9 @@ def run_row(
         "eval_seeds": [ev["seed"], ev["seed"] + ev["episodes"] - 1],
         **({"view_evals": {v: summary(r) for v, r in reports.items()}} if row.evals else {}),
         "command": shlex.join(["python", *[a.replace(str(ROOT) + "/", "") for a in cmd[1:]]]),
+        # Which MV-MAE the row loaded: pretraining it again (a new checkout) keeps its settings but
+        # not its weights, and that alone moved a row by 10 of 50 placements.
+        **({"mae_ckpt_sha256": file_sha256(Path(mae["ckpt"]))} if mae and uses_mae(row) else {}),
         "commit": started_at,
         "finished": time.strftime("%Y-%m-%d %H:%M:%S"),
     }

@@ -259,6 +259,8 @@ def test_fast_view_agnostic_row_is_evaluated_on_each_camera(toy, capsys):
     done = [line for line in capsys.readouterr().out.splitlines() if "done  f_mae_agnostic" in line]
     assert done and "front " in done[0] and "wrist " in done[0]
     assert "freeze_mae=true" in r["command"] and "context_cache=true" in r["command"]
+    # The row names the MV-MAE it loaded, so rows on different pretrainings can be told apart.
+    assert r["mae_ckpt_sha256"] == reproduce.file_sha256(Path(res["mae"]["ckpt"]))
     assert set(r["view_evals"]) == {"front", "wrist"}
     for cam, ev in r["view_evals"].items():
         assert ev["n_episodes"] == 2 and ev["stage_fractions"]
