@@ -294,11 +294,8 @@ def size(task: str | None = None) -> dict:
 
 def file_sha256(path: Path) -> str:
     """The first 16 hex digits of a file's SHA-256 (to tell checkpoints apart, not to secure them)."""
-    h = hashlib.sha256()
     with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()[:16]
+        return hashlib.file_digest(f, "sha256").hexdigest()[:16]
 
 
 def digest(obj) -> str:
