@@ -196,16 +196,26 @@ def plan(task: str, tables: list[str]) -> Plan:
             # t+T, which never starts before step T, costs the first moves); a decoder per camera
             # (decoder_per_view: whether sharing the decoder costs the long moves); and a decoder per
             # camera without L_MAE (lambda2 = 0: whether reconstructing every view, which the
-            # MAE-Diffusion rows train with too, holds back a phi that serves every camera). The
-            # frozen path has no L_MAE, so that last row has no frozen twin.
+            # MAE-Diffusion rows train with too, holds back a phi that serves every camera); and a
+            # decoder per camera whose phi learns from one camera's action losses alone (phi_views:
+            # whether sharing phi costs the camera it is trained for). The frozen path has no L_MAE
+            # and no phi to train, so the last two have no frozen twin.
             for suffix, label, opt in (
                 ("", "", ()),
                 ("_mark", ", seen view marked", (f"{m}mark_visible=true",)),
                 ("_t", ", chunk t only", (f"{m}lambda1=0.0",)),
                 ("_heads", ", a decoder per camera", (heads,)),
                 ("_heads_nomae", ", a decoder per camera, no L_MAE", (heads, f"{m}lambda2=0.0")),
+                *(
+                    (
+                        f"_heads_phi_{c}",
+                        f", a decoder per camera, phi from {c} only",
+                        (heads, f"{m}phi_views=[{c}]"),
+                    )
+                    for c in cams
+                ),
             ):
-                if fast and suffix == "_heads_nomae":
+                if fast and (suffix == "_heads_nomae" or "_phi_" in suffix):
                     continue
                 p.rows.append(
                     Row(

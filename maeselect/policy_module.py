@@ -111,6 +111,10 @@ class PolicyModule(L.LightningModule):
         decoder_per_view: build the decoder once per camera and let each sample's camera choose
             which one acts (off by default: the paper shares one decoder); see
             :class:`~maeselect.models.decoders.per_view.PerViewDecoder`.
+        phi_views: the cameras whose samples' action losses train the observation encoder (phi, the
+            MV-MAE); a sample seen from another camera reaches its decoder through a detached context,
+            so it trains theta only. Null (the default, the paper): every camera. L_MAE is untouched.
+            A diagnostic: whether one phi serving every camera costs the camera it serves best.
         objective: the selector objective, ``straight_through`` (the paper) or ``counterfactual``;
             objective_args: its options.
         selector: the viewpoint selector; null for the fixed-view baselines.
@@ -146,6 +150,7 @@ class PolicyModule(L.LightningModule):
         context_cache: bool = False,
         mark_visible: bool = False,
         decoder_per_view: bool = False,
+        phi_views: list[str] | None = None,
         selector: SelectorFactory | None = None,
         objective: str = "straight_through",
         objective_args: dict | None = None,
@@ -194,6 +199,15 @@ class PolicyModule(L.LightningModule):
             if unknown:
                 raise ValueError(f"model.init_args.views {unknown} are not among data.cameras {self.cameras}")
         self.views = views
+        if phi_views is not None:
+            unknown = [v for v in phi_views if v not in self.cameras]
+            if unknown or not phi_views:
+                raise ValueError(
+                    f"model.init_args.phi_views {list(phi_views)} must name some of data.cameras "
+                    f"{self.cameras}"
+                )
+        # Which cameras' action losses reach phi: (V,) bool, all by default.
+        self._phi_cameras = torch.tensor([phi_views is None or c in phi_views for c in self.cameras])
         self.register_buffer(
             "view_ids", torch.tensor([self.cameras.index(v) for v in (views or [])], dtype=torch.long)
         )
@@ -236,6 +250,14 @@ class PolicyModule(L.LightningModule):
                 "give the selector no gradient (no backward through a frozen MV-MAE): set "
                 "model.init_args.objective_args: {space: context}, or use objective: counterfactual"
             )
+        if phi_views is not None and self.objective is not None and self.objective.needs_images:
+            if stage_two_at < 1.0:
+                # Its signal to psi runs through phi's forward on y . O; a detached context would cut it.
+                raise ValueError(
+                    "model.init_args.phi_views cannot be combined with the pixel-space straight-through "
+                    "estimator in stage two: set stage_two_at: 1.0, objective_args: {space: context}, or "
+                    "objective: counterfactual"
+                )
         self.explore = Exploration(temperature, gumbel, epsilon)
         # torchmetrics means aggregate over batches and DDP ranks alike; one per camera a policy can see.
         self.val_l1 = nn.ModuleDict({"all": MeanMetric()})
@@ -445,6 +467,14 @@ class PolicyModule(L.LightningModule):
             qpos = qpos * ~hidden[:, None]
         return qpos, actions, batch[prefix + "is_pad"].bool(), hidden
 
+    def _phi_sees(self, context: torch.Tensor, view: torch.Tensor) -> torch.Tensor:
+        """``context`` (B, ...) with the samples whose camera ``view`` (B,) is not in ``phi_views``
+        detached, so their action loss trains the decoder but not phi."""
+        if bool(self._phi_cameras.all()):
+            return context
+        keep = self._phi_cameras.to(view.device)[view].view(-1, *[1] * (context.dim() - 1))
+        return torch.where(keep, context, context.detach())
+
     def _frame_keys(self, batch: ChunkBatch, offset: int, hidden: torch.Tensor) -> torch.Tensor | None:
         """(B,) ids of the frames at ``t + offset``, qpos hidden or not: the context cache's keys
         (None without a cache)."""
@@ -465,7 +495,8 @@ class PolicyModule(L.LightningModule):
             return self.observation(views, view[:, None], qpos)
 
         def context_of(view: torch.Tensor) -> torch.Tensor:
-            return self.observation(to_float(raw[arange, view]).unsqueeze(1), view[:, None], qpos, keys=keys)
+            seen = self.observation(to_float(raw[arange, view]).unsqueeze(1), view[:, None], qpos, keys=keys)
+            return self._phi_sees(seen, view)
 
         def contexts() -> torch.Tensor:
             # Every camera in one encoder call: (B*V, 1, ...) camera-minor, back to (B, V, N, D).
@@ -473,6 +504,7 @@ class PolicyModule(L.LightningModule):
             ids = torch.arange(v, device=raw.device).repeat(b)
             keys_v = keys.repeat_interleave(v, 0) if keys is not None else None
             out = self.observation(views, ids[:, None], qpos.repeat_interleave(v, 0), keys=keys_v)
+            out = self._phi_sees(out, ids)
             return out.reshape(b, v, *out.shape[1:])
 
         images = to_float(raw) if self.objective.needs_images else None
@@ -495,6 +527,7 @@ class PolicyModule(L.LightningModule):
             # Step 1: a uniformly drawn view v_t gives C_t and L_action(t).
             v_t = torch.randint(len(self.cameras), (b,), device=raw.device)
             context = self.observation(to_float(raw[arange, v_t]).unsqueeze(1), v_t[:, None], qpos, keys=keys)
+            context = self._phi_sees(context, v_t)
             out["action"], logs = self.decoder.loss(context, qpos, actions, is_pad, view=v_t)
             nxt = self._next_chunk(batch)
             choice = None

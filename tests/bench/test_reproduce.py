@@ -223,6 +223,8 @@ def test_plan_of_the_selection_and_fast_tables():
         "mae_agnostic_t",
         "mae_agnostic_heads",
         "mae_agnostic_heads_nomae",
+        "mae_agnostic_heads_phi_top",
+        "mae_agnostic_heads_phi_left",
         "mae_select_cf",
         "mae_select_cf_heads",
         "mae_select_cf_all",
@@ -248,6 +250,9 @@ def test_plan_of_the_selection_and_fast_tables():
     nomae = rows["mae_agnostic_heads_nomae"]
     assert heads in nomae.args and "--model.init_args.lambda2=0.0" in nomae.args and nomae.evals
     assert "f_mae_agnostic_heads_nomae" not in rows  # the frozen path has no L_MAE to leave out
+    phi = rows["mae_agnostic_heads_phi_left"]
+    assert heads in phi.args and "--model.init_args.phi_views=[left]" in phi.args and phi.evals
+    assert "f_mae_agnostic_heads_phi_left" not in rows  # a frozen phi learns from no camera
     assert set(reproduce.FAST) <= set(rows["f_mae_select_ctx"].args)
     assert not set(reproduce.FAST) & set(rows["mae_select_cf"].args)
 

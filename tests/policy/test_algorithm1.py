@@ -164,3 +164,35 @@ def test_decoder_per_view_trains_each_camera_on_its_own_samples():
     single.losses(make_batch(pairs=False))["total"].backward()
     assert all(p.grad is None for p in single.decoder.heads[0].parameters())
     assert any(p.grad is not None for p in single.decoder.heads[1].parameters())
+
+
+def test_phi_views_keeps_other_cameras_action_loss_out_of_phi():
+    """phi_views: a sample seen from a camera outside it trains its decoder but not the MV-MAE, on
+    chunk t and on chunk t+T alike; inside it, both learn. Bad names and the pixel-space estimator
+    in stage two are refused."""
+    module = make_module(decoder_per_view=True, phi_views=[CAMERAS[1]], stage_two_at=1.0, lambda2=0.0)
+    phi = list(module.observation.parameters())
+    seen: dict[tuple[str, int], bool] = {}
+    for seed in range(12):
+        torch.manual_seed(seed)
+        out = module.losses(make_batch(b=1, seed=seed))
+        for term in ("action", "next_action"):
+            module.zero_grad(set_to_none=True)
+            out[term].backward(retain_graph=True)
+            heads = [any(p.grad is not None for p in h.parameters()) for h in module.decoder.heads]
+            assert sum(heads) == 1  # one sample: exactly its camera's decoder learns
+            camera = heads.index(True)
+            if term == "next_action":
+                assert camera == int(out["choice"])
+            seen[term, camera] = any(p.grad is not None and p.grad.abs().sum() > 0 for p in phi)
+    assert seen == {
+        ("action", 0): False,
+        ("action", 1): True,
+        ("next_action", 0): False,
+        ("next_action", 1): True,
+    }
+    with pytest.raises(ValueError, match=r"phi_views \['front'\] must name some of data.cameras"):
+        make_module(phi_views=["front"], stage_two_at=1.0)
+    with pytest.raises(ValueError, match="phi_views cannot be combined with the pixel-space"):
+        make_module(phi_views=[CAMERAS[1]])
+    make_module(phi_views=[CAMERAS[1]], objective="counterfactual")  # no pixel path: allowed
