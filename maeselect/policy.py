@@ -60,6 +60,8 @@ class CheckpointPolicy:
         self.train_seeds: list[int] | None = getattr(module, "_train_seeds", None)
         """Seeds of the training demonstrations (evaluation refuses them), when known."""
         self.checkpoint: str | None = None
+        self.choose = None
+        """MAE-Select: replaces the selector's argmax (see ``PolicyModule.act``); None: the argmax."""
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, device: str = "cpu", seed: int = 0) -> CheckpointPolicy:
@@ -139,10 +141,10 @@ class CheckpointPolicy:
             was_training = self.module.training
             self.module.eval()
             with self.module.ema_weights():
-                actions, next_view = self.module.act(views, ids, qpos, generator=self._gen)
+                actions, next_view = self.module.act(views, ids, qpos, self._gen, self.choose)
             self.module.train(was_training)
         else:
-            actions, next_view = self.module.act(views, ids, qpos, generator=self._gen)
+            actions, next_view = self.module.act(views, ids, qpos, self._gen, self.choose)
         nxt = [self.cameras[int(next_view[0])]] if next_view is not None else list(self.views)
         return PolicyOutput(actions=actions[0].cpu().numpy().astype(np.float64), next_views=nxt)
 

@@ -648,11 +648,15 @@ class PolicyModule(L.LightningModule):
         view_ids: torch.Tensor,
         qpos: torch.Tensor,
         generator: torch.Generator | None = None,
+        choose: Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """One chunk of closed-loop control.
 
         Args:
             views: (B, n, 3, H, W) float in [0, 1]; view_ids: (B, n); qpos: (B, S) normalised.
+            choose: MAE-Select only: ``choose(context (B, N, D), chunk (B, T, A) normalised,
+                logits (B, V)) -> (B,)`` view indices, in place of the selector's argmax (e.g.
+                sampling, when psi learns from closed-loop episodes).
         Returns:
             actions (B, T, A) in physical units, and for MAE-Select the next view index (B,) chosen
             from the context and the predicted chunk (ground truth is not available at run time).
@@ -661,5 +665,6 @@ class PolicyModule(L.LightningModule):
         chunk = self.decoder.sample(context, qpos, generator=generator, view=seen_camera(view_ids))
         next_view = None
         if self.selecting:
-            next_view = self.selector(context, chunk).argmax(-1)
+            logits = self.selector(context, chunk)
+            next_view = logits.argmax(-1) if choose is None else choose(context, chunk, logits)
         return self.normalizer.unnormalize("action", chunk), next_view

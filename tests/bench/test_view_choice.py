@@ -16,6 +16,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "bench"))
 sys.path.insert(0, str(ROOT / "tests" / "policy"))
 
+import selector_rollouts  # noqa: E402
 import view_oracle  # noqa: E402
 import view_schedule  # noqa: E402
 from policy_parts import TINY_MAE  # noqa: E402
@@ -163,3 +164,59 @@ def test_expert_schedule_plays_the_experts_first_chunks_then_the_policy(ckpt):
     held.act(Observation(frames, qpos, step=0))
     still = held.act(Observation(frames, qpos, step=policy.chunk_size)).actions
     np.testing.assert_array_equal(still, np.repeat(expert.chunk(0)[-1:], policy.chunk_size, 0))
+
+
+def test_leave_one_out_baseline_and_the_gradients_direction():
+    """RLOO: each run against its seed's other runs; a positive advantage raises the drawn camera's
+    probability (a real selector, Adam steps on L_psi)."""
+    import torch
+
+    from maeselect.eval.selector_rollouts import Trace, leave_one_out, policy_gradient_loss
+    from maeselect.models.selector import ViewSelector
+
+    r = torch.tensor([[1.0, 3.0, 2.0], [0.0, 0.0, 0.0]])
+    assert torch.allclose(leave_one_out(r), torch.tensor([[-1.5, 1.5, 0.0], [0.0, 0.0, 0.0]]))
+    with pytest.raises(ValueError, match="at least 2 runs"):
+        leave_one_out(torch.zeros(3, 1))
+    torch.manual_seed(0)
+    sel = ViewSelector(16, 3, 4, 2, hidden=16, depth=1, heads=2)
+    context, chunk = torch.randn(1, 5, 16), torch.randn(1, 4, 3)
+    traces = [Trace([context] * 3, [chunk] * 3, [v] * 3) for v in (0, 1)]
+    opt = torch.optim.Adam(sel.parameters(), lr=1e-2)
+    before = float(sel(context, chunk).softmax(-1)[0, 1].detach())
+    for _ in range(20):
+        opt.zero_grad()
+        policy_gradient_loss(sel, traces, torch.tensor([-1.0, 1.0])).backward()
+        opt.step()
+    assert float(sel(context, chunk).softmax(-1)[0, 1].detach()) > max(0.9, before)
+
+
+def test_selector_trained_from_episodes_is_saved_and_evaluated(ckpt, tmp_path, monkeypatch):
+    """bench/selector_rollouts.py on a real tiny checkpoint: closed-loop training episodes, the
+    trained selector saved where loading finds it (policy and EMA weights), evaluated before/after."""
+    import torch
+
+    from maeselect.eval.selector_rollouts import save_with_selector
+    from maeselect.policy import CheckpointPolicy
+
+    path, tmp = ckpt
+    monkeypatch.setattr(selector_rollouts, "RESULTS", tmp_path)
+    args = ["--ckpt", str(path), "--updates", "2", "--runs", "2", "--seeds-per-update", "1"]
+    args += ["--episodes", "2", "--work", str(tmp / "work"), "--name", "tiny"]
+    assert selector_rollouts.main(args) == 0
+    rep = json.loads((tmp_path / "selector_rollouts_box_in_bin_tiny.json").read_text())
+    assert [h["update"] for h in rep["history"]] == [0, 1]
+    assert all(h["episodes"] == 2 and abs(sum(h["view_share"].values()) - 1) < 1e-3 for h in rep["history"])
+    assert rep["before"]["n_episodes"] == rep["after"]["n_episodes"] == 2
+    assert (tmp_path / "selector_rollouts_box_in_bin_tiny_curve.png").stat().st_size > 0
+    # What is saved is what loads: the EMA copy is overwritten too, or loading would undo training.
+    policy = CheckpointPolicy.from_checkpoint(str(path))
+    with torch.no_grad():
+        for p in policy.module.selector.parameters():
+            p.add_(1.0)
+    moved = {k: v.clone() for k, v in policy.module.selector.state_dict().items()}
+    save_with_selector(path, tmp_path / "moved.ckpt", policy.module, {"test": True})
+    again = CheckpointPolicy.from_checkpoint(str(tmp_path / "moved.ckpt"))
+    assert all(torch.equal(again.module.selector.state_dict()[k], v) for k, v in moved.items())
+    with pytest.raises(SystemExit, match="overlap the evaluation seeds"):
+        selector_rollouts.main([*args, "--train-seed", "100001"])
