@@ -6,7 +6,8 @@ one policy for every view, whose selector never trained). Its selector's argmax 
 before and after on the same seeds (default 100000..100049); training rolls out other seeds
 (default from 200000), each ``--runs`` times.
 
-    .venv/bin/python bench/selector_rollouts.py --ckpt repro/box_in_bin/runs/mae_agnostic_heads/version_0/checkpoints/last.ckpt
+    .venv/bin/python bench/selector_rollouts.py \
+        --ckpt repro/box_in_bin/runs/mae_agnostic_heads/version_0/checkpoints/last.ckpt
 
 Writes ``bench/results/selector_rollouts_<task>_<name>.json`` after every update (a rerun starts
 again), its learning curve as ``..._curve.png``, and the trained checkpoint next to the input
@@ -88,11 +89,11 @@ def main(argv: list[str] | None = None) -> int:
         "task": task_id,
         "seeds": [a.seed, a.seed + a.episodes - 1],
         "settings": settings,
-        "command": "python bench/selector_rollouts.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "command": " ".join(["python bench/selector_rollouts.py", *(sys.argv[1:] if argv is None else argv)]),
         "history": [],
     }
     folder = Path(a.work) / task_id / "eval"
-    rep = evaluate(policy, task_id, eval_seeds, folder / f"{name}@select_untrained", progress=True, resume=False)
+    rep = evaluate(policy, task_id, eval_seeds, folder / f"{name}@select_untrained", resume=False)
     res["before"] = {k: rep[k] for k in KEYS}
     print(f"untrained selector: {rep['successes']}/{rep['n_episodes']} {rep['ci95']}", flush=True)
     write_json(out, res)
@@ -123,11 +124,12 @@ def main(argv: list[str] | None = None) -> int:
     save_with_selector(a.ckpt, trained, policy.module, {**settings, "from": a.ckpt})
     # Evaluate what was saved, reloaded: the checkpoint a user would deploy.
     again = CheckpointPolicy.from_checkpoint(trained)
-    rep = evaluate(again, task_id, eval_seeds, folder / f"{name}@select_rollouts", progress=True, resume=False)
+    rep = evaluate(again, task_id, eval_seeds, folder / f"{name}@select_rollouts", resume=False)
     res["after"] = {k: rep[k] for k in KEYS}
     res["trained_checkpoint"] = str(trained)
     write_json(out, res)
-    plot_curve(res["history"], list(policy.cameras), out.with_name(out.stem + "_curve.png"), f"{task_id}: {name}")
+    curve = out.with_name(out.stem + "_curve.png")
+    plot_curve(res["history"], list(policy.cameras), curve, f"{task_id}: {name}")
     print(f"after {a.updates} updates: {rep['successes']}/{rep['n_episodes']} {rep['ci95']}; wrote {out}")
     return 0
 
