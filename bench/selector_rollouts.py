@@ -10,13 +10,15 @@ before and after on the same seeds (default 100000..100049); training rolls out 
         --ckpt repro/box_in_bin/runs/mae_agnostic_heads/version_0/checkpoints/last.ckpt
 
 Writes ``bench/results/selector_rollouts_<task>_<name>.json`` after every update (a rerun starts
-again), its learning curve as ``..._curve.png``, and the trained checkpoint next to the input
+again), its learning curve as ``..._curve.png``, the trained selector's cameras per chunk and
+phase as ``..._views.png``, and the trained checkpoint next to the input
 (``selector_rollouts.ckpt``).
 """
 
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -128,6 +130,9 @@ def main(argv: list[str] | None = None) -> int:
     res["after"] = {k: rep[k] for k in KEYS}
     res["trained_checkpoint"] = str(trained)
     write_json(out, res)
+    views = folder / f"{name}@select_rollouts" / "views.png"
+    if views.exists():  # the trained selector's cameras per chunk and phase, beside the curve
+        shutil.copyfile(views, out.with_name(out.stem + "_views.png"))
     curve = out.with_name(out.stem + "_curve.png")
     plot_curve(res["history"], list(policy.cameras), curve, f"{task_id}: {name}")
     print(f"after {a.updates} updates: {rep['successes']}/{rep['n_episodes']} {rep['ci95']}; wrote {out}")

@@ -208,7 +208,8 @@ def test_selector_trained_from_episodes_is_saved_and_evaluated(ckpt, tmp_path, m
     assert [h["update"] for h in rep["history"]] == [0, 1]
     assert all(h["episodes"] == 2 and abs(sum(h["view_share"].values()) - 1) < 1e-3 for h in rep["history"])
     assert rep["before"]["n_episodes"] == rep["after"]["n_episodes"] == 2
-    assert (tmp_path / "selector_rollouts_box_in_bin_tiny_curve.png").stat().st_size > 0
+    for picture in ("curve", "views"):
+        assert (tmp_path / f"selector_rollouts_box_in_bin_tiny_{picture}.png").stat().st_size > 0
     # What is saved is what loads: the EMA copy is overwritten too, or loading would undo training.
     policy = CheckpointPolicy.from_checkpoint(str(path))
     with torch.no_grad():
