@@ -12,7 +12,7 @@ before and after on the same seeds (default 100000..100049); training rolls out 
 Writes ``bench/results/selector_rollouts_<task>_<name>.json`` after every update (a rerun starts
 again), its learning curve as ``..._curve.png``, the trained selector's cameras per chunk and
 phase as ``..._views.png``, and the trained checkpoint next to the input
-(``selector_rollouts.ckpt``).
+(``selector_rollouts_<name>.ckpt``).
 """
 
 from __future__ import annotations
@@ -62,6 +62,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=4, help="runs of each training seed (4)")
     ap.add_argument("--seeds-per-update", type=int, default=4, help="training seeds per update (4)")
     ap.add_argument("--lr", type=float, default=1e-3, help="Adam's step size for psi (1e-3)")
+    ap.add_argument(
+        "--floor", type=float, default=0.0, help="each camera's least probability in a training draw (0)"
+    )
     ap.add_argument("--train-seed", type=int, default=200_000, help="first training seed (200000)")
     ap.add_argument("--episodes", type=int, default=50, help="evaluation episodes (50)")
     ap.add_argument("--seed", type=int, default=100_000, help="first evaluation seed (100000)")
@@ -76,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
 
     policy = CheckpointPolicy.from_checkpoint(a.ckpt)
     task_id = policy.task
-    name = a.name or Path(a.ckpt).parts[-4]
+    name = a.name or Path(a.ckpt).parts[-4] + (f"_floor{a.floor:g}" if a.floor else "")
     out = RESULTS / f"selector_rollouts_{task_id}_{name}.json"
     eval_seeds = range(a.seed, a.seed + a.episodes)
     train_seeds = list(range(a.train_seed, a.train_seed + a.updates * a.seeds_per_update))
@@ -85,7 +88,9 @@ def main(argv: list[str] | None = None) -> int:
             f"--train-seed {a.train_seed}: the training seeds overlap the evaluation seeds "
             f"{a.seed}..{a.seed + a.episodes - 1}"
         )
-    settings = {k: getattr(a, k) for k in ("updates", "runs", "seeds_per_update", "lr", "train_seed")}
+    settings = {
+        k: getattr(a, k) for k in ("updates", "runs", "seeds_per_update", "lr", "floor", "train_seed")
+    }
     res = {
         "checkpoint": a.ckpt,
         "task": task_id,
@@ -118,11 +123,12 @@ def main(argv: list[str] | None = None) -> int:
         runs=a.runs,
         seeds_per_update=a.seeds_per_update,
         lr=a.lr,
+        floor=a.floor,
         seed=a.train_seed,
         on_update=on_update,
     )
     bar.close()
-    trained = Path(a.ckpt).with_name("selector_rollouts.ckpt")
+    trained = Path(a.ckpt).with_name(f"selector_rollouts_{name}.ckpt")
     save_with_selector(a.ckpt, trained, policy.module, {**settings, "from": a.ckpt})
     # Evaluate what was saved, reloaded: the checkpoint a user would deploy.
     again = CheckpointPolicy.from_checkpoint(trained)

@@ -18,8 +18,10 @@ so the initial state's difficulty cancels, and psi's loss is
     L_psi = -(1 / E) sum_episodes sum_chunks A_episode log p_psi(v_chunk | C, a_hat),
 
 divided by the returns' standard deviation in the update (E: episodes in the update). The choice
-of an episode's last query never takes effect, so it is left out. At run time the trained
-selector acts by argmax, as any MAE-Select policy.
+of an episode's last query never takes effect, so it is left out. With a ``floor`` f > 0 the draws
+come from ``(1 - V f) softmax + f``, so every camera keeps being tried (a selector that settles
+on one camera early never learns where the other pays), and ``p_psi`` above is that mixture. At
+run time the trained selector acts by argmax, as any MAE-Select policy.
 """
 
 from __future__ import annotations
@@ -55,16 +57,25 @@ class Trace:
     choices: list[int] = field(default_factory=list)
 
 
-class SampledChoice:
-    """``CheckpointPolicy.choose`` that draws the next camera from the selector's softmax and keeps
-    a :class:`Trace` of every draw."""
+def draw_probs(logits: torch.Tensor, floor: float = 0.0) -> torch.Tensor:
+    """The draw's probabilities (B, V): ``(1 - V floor) softmax(logits) + floor``."""
+    v = logits.shape[-1]
+    if not 0.0 <= floor < 1.0 / v:
+        raise ValueError(f"floor must be in [0, 1/{v}) for {v} cameras; got {floor}")
+    return (1.0 - v * floor) * logits.softmax(-1) + floor
 
-    def __init__(self, generator: torch.Generator):
-        self.generator = generator
+
+class SampledChoice:
+    """``CheckpointPolicy.choose`` that draws the next camera from :func:`draw_probs` and keeps a
+    :class:`Trace` of every draw."""
+
+    def __init__(self, generator: torch.Generator, floor: float = 0.0):
+        self.generator, self.floor = generator, floor
         self.trace = Trace()
 
     def __call__(self, context: torch.Tensor, chunk: torch.Tensor, logits: torch.Tensor) -> torch.Tensor:
-        choice = torch.multinomial(logits.softmax(-1).cpu(), 1, generator=self.generator)[:, 0]
+        probs = draw_probs(logits, self.floor).cpu()
+        choice = torch.multinomial(probs, 1, generator=self.generator)[:, 0]
         self.trace.contexts.append(context.detach().cpu())
         self.trace.chunks.append(chunk.detach().cpu())
         self.trace.choices.append(int(choice[0]))
@@ -72,9 +83,10 @@ class SampledChoice:
 
 
 def policy_gradient_loss(
-    selector: nn.Module, traces: Sequence[Trace], advantages: torch.Tensor
+    selector: nn.Module, traces: Sequence[Trace], advantages: torch.Tensor, floor: float = 0.0
 ) -> torch.Tensor:
-    """L_psi (module docstring) for ``traces`` with one advantage each ((E,) tensor)."""
+    """L_psi (module docstring) for ``traces`` with one advantage each ((E,) tensor), drawn with
+    ``floor``."""
     rows = [
         (i, c, a, v)
         for i, t in enumerate(traces)
@@ -87,7 +99,7 @@ def policy_gradient_loss(
     chunk = torch.cat([r[2] for r in rows]).to(device)
     choice = torch.tensor([r[3] for r in rows], device=device)
     adv = advantages.to(device)[torch.tensor([r[0] for r in rows], device=device)]
-    logp = selector(context, chunk).log_softmax(-1).gather(1, choice[:, None])[:, 0]
+    logp = draw_probs(selector(context, chunk), floor).log().gather(1, choice[:, None])[:, 0]
     return -(adv * logp).sum() / len(traces)
 
 
@@ -98,6 +110,7 @@ def train_selector(
     runs: int = 4,
     seeds_per_update: int = 4,
     lr: float = 1e-3,
+    floor: float = 0.0,
     seed: int = 0,
     on_update: Callable[[dict], None] | None = None,
 ) -> list[dict]:
@@ -108,6 +121,7 @@ def train_selector(
         seeds: initial states to train on, ``seeds_per_update`` per update, each run ``runs``
             times; they must differ from the demonstrations' and the evaluation's seeds.
         lr: Adam's step size for psi.
+        floor: every camera's least probability in a draw (see the module docstring).
         seed: seeds the camera draws.
         on_update: called with each update's summary (to write it down as it comes).
     Returns:
@@ -128,7 +142,7 @@ def train_selector(
     selector = policy.module.selector
     selector.requires_grad_(True)
     optimizer = torch.optim.Adam(selector.parameters(), lr=lr)
-    draw = SampledChoice(torch.Generator().manual_seed(seed))
+    draw = SampledChoice(torch.Generator().manual_seed(seed), floor)
     history: list[dict] = []
     try:
         for u, start in enumerate(range(0, len(seeds), seeds_per_update)):
@@ -147,7 +161,7 @@ def train_selector(
             policy.choose = None
             r = torch.tensor(returns).view(len(group), runs)
             adv = leave_one_out(r).flatten() / (r.std() + 1e-6)
-            loss = policy_gradient_loss(selector, traces, adv)
+            loss = policy_gradient_loss(selector, traces, adv, floor)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()

@@ -171,7 +171,7 @@ def test_leave_one_out_baseline_and_the_gradients_direction():
     probability (a real selector, Adam steps on L_psi)."""
     import torch
 
-    from maeselect.eval.selector_rollouts import Trace, leave_one_out, policy_gradient_loss
+    from maeselect.eval.selector_rollouts import Trace, draw_probs, leave_one_out, policy_gradient_loss
     from maeselect.models.selector import ViewSelector
 
     r = torch.tensor([[1.0, 3.0, 2.0], [0.0, 0.0, 0.0]])
@@ -189,6 +189,13 @@ def test_leave_one_out_baseline_and_the_gradients_direction():
         policy_gradient_loss(sel, traces, torch.tensor([-1.0, 1.0])).backward()
         opt.step()
     assert float(sel(context, chunk).softmax(-1)[0, 1].detach()) > max(0.9, before)
+    # A floor keeps every camera drawn however sure the selector is, and L_psi is the mixture's.
+    probs = draw_probs(torch.tensor([[30.0, -30.0]]), floor=0.1)
+    assert torch.allclose(probs, torch.tensor([[0.9, 0.1]])) and torch.allclose(probs.sum(-1), torch.ones(1))
+    with pytest.raises(ValueError, match=r"floor must be in \[0, 1/2\)"):
+        draw_probs(torch.zeros(1, 2), floor=0.5)
+    floored = policy_gradient_loss(sel, traces, torch.tensor([-1.0, 1.0]), floor=0.2)
+    assert float(floored) != float(policy_gradient_loss(sel, traces, torch.tensor([-1.0, 1.0])))
 
 
 def test_selector_trained_from_episodes_is_saved_and_evaluated(ckpt, tmp_path, monkeypatch):
