@@ -13,7 +13,8 @@ Run ``k`` of a seed gets the advantage
 
     A_k = R_k - mean_{j != k} R_j,        R = the highest task stage reached (``task.reward()``),
 
-so the initial state's difficulty cancels, and psi's loss is
+so the initial state's difficulty cancels (the runs of a seed also share the decoder's noise,
+since ``reset(seed)`` re-seeds the policy: they differ by the cameras drawn), and psi's loss is
 
     L_psi = -(1 / E) sum_episodes sum_chunks A_episode log p_psi(v_chunk | C, a_hat),
 
