@@ -177,7 +177,7 @@ def train_selector(
                     cam: round(float(n / max(1, draws.sum())), 4)
                     for cam, n in zip(policy.cameras, draws, strict=True)
                 },
-                "loss": round(float(loss), 6),
+                "loss": round(float(loss.detach()), 6),
             }
             history.append(summary)
             if on_update is not None:
