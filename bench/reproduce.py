@@ -1070,10 +1070,9 @@ def picture(name: str) -> Path | None:
 
 
 def _save(fig, out: Path) -> Path:
-    tmp = out.with_name(f".{out.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    os.replace(tmp, out)
-    return out
+    from maeselect.eval.plots import save_figure
+
+    return save_figure(fig, out)
 
 
 def stages_png(d: dict) -> Path | None:
@@ -1118,9 +1117,7 @@ def stages_png(d: dict) -> Path | None:
     a2.legend(fontsize=6, loc="lower right")
     fig.suptitle(f"{d['task']}: every row, the same demonstrations and evaluation seeds", fontsize=9)
     fig.tight_layout()
-    out = _save(fig, RESULTS / f"repro_{d['task']}_stages.png")
-    plt.close(fig)
-    return out
+    return _save(fig, RESULTS / f"repro_{d['task']}_stages.png")
 
 
 def views_png(d: dict) -> Path | None:
@@ -1151,9 +1148,7 @@ def views_png(d: dict) -> Path | None:
     axes[0][-1].legend(fontsize=6)
     fig.suptitle(f"{d['task']}: the camera chosen, per task phase", fontsize=9)
     fig.tight_layout()
-    out = _save(fig, RESULTS / f"repro_{d['task']}_views_per_phase.png")
-    plt.close(fig)
-    return out
+    return _save(fig, RESULTS / f"repro_{d['task']}_views_per_phase.png")
 
 
 def write_benchmarks(path: Path) -> Path:

@@ -25,6 +25,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+from maeselect.eval.plots import save_figure  # noqa: E402
 from maeselect.eval.report import write_json  # noqa: E402
 
 RESULTS = ROOT / "bench" / "results"
@@ -48,16 +49,13 @@ def plot_curve(history: list[dict], cameras: list[str], path: Path, title: str) 
     b.legend()
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
+    save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--ckpt", required=True, help="a view-choosing policy checkpoint")
-    ap.add_argument("--name", help="result name (default: the run folder's name)")
+    ap.add_argument("--ckpt", required=True, help="the view-choosing checkpoint whose selector trains")
+    ap.add_argument("--name", help="result name (default: the run folder's name, + _floor<f> with --floor)")
     ap.add_argument("--updates", type=int, default=25, help="selector updates (25)")
     ap.add_argument("--runs", type=int, default=4, help="runs of each training seed (4)")
     ap.add_argument("--seeds-per-update", type=int, default=4, help="training seeds per update (4)")

@@ -93,10 +93,18 @@ def plot_views(
     handles = [plt.Rectangle((0, 0), 1, 1, color=cmap(i + 1)) for i in range(len(labels))]
     ax_ep.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8, title="given view")
     fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def save_figure(fig, path: str | Path) -> Path:
+    """Write ``fig`` to ``path`` as a PNG through a temporary file (a reader never sees half a
+    picture), and close it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    tmp = path.with_name(f".{path.stem}.tmp.png")
     fig.savefig(tmp, dpi=110, format="png")
+    import matplotlib.pyplot as plt
+
     plt.close(fig)
     os.replace(tmp, path)
     return path
