@@ -26,7 +26,8 @@ paper's straight-through estimator by default, or the exact per-camera compariso
 
 - theta (decoder) and phi (MV-MAE) learn from L_total. With the straight-through estimator, the
   selector reads C_t undetached, so lambda1 L_action(t+T) reaches phi also through psi's input (the
-  chain rule of L_total); no other term does.
+  chain rule of L_total); no other term does. With ``phi_views`` (a diagnostic) only the named
+  cameras' action losses reach phi; the others train theta only.
 - psi (selector) learns from lambda1 L_action(t+T) through the estimator, or from the
   counterfactual cross-entropy alone (which reads a detached C_t).
 - The anti-collapse terms (``entropy_weight``, ``balance_weight``) are not part of L_total: they
