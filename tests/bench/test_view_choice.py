@@ -195,7 +195,8 @@ def test_leave_one_out_baseline_and_the_gradients_direction():
     with pytest.raises(ValueError, match=r"floor must be in \[0, 1/2\)"):
         draw_probs(torch.zeros(1, 2), floor=0.5)
     floored = policy_gradient_loss(sel, traces, torch.tensor([-1.0, 1.0]), floor=0.2)
-    assert float(floored) != float(policy_gradient_loss(sel, traces, torch.tensor([-1.0, 1.0])))
+    unfloored = policy_gradient_loss(sel, traces, torch.tensor([-1.0, 1.0]))
+    assert float(floored.detach()) != float(unfloored.detach())
 
 
 def test_selector_trained_from_episodes_is_saved_and_evaluated(ckpt, tmp_path, monkeypatch):
