@@ -199,23 +199,24 @@ def plan(task: str, tables: list[str]) -> Plan:
             # MAE-Diffusion rows train with too, holds back a phi that serves every camera); and a
             # decoder per camera whose phi learns from one camera's action losses alone (phi_views:
             # whether sharing phi costs the camera it is trained for). The frozen path has no L_MAE
-            # and no phi to train, so the last two have no frozen twin.
-            for suffix, label, opt in (
-                ("", "", ()),
-                ("_mark", ", seen view marked", (f"{m}mark_visible=true",)),
-                ("_t", ", chunk t only", (f"{m}lambda1=0.0",)),
-                ("_heads", ", a decoder per camera", (heads,)),
-                ("_heads_nomae", ", a decoder per camera, no L_MAE", (heads, f"{m}lambda2=0.0")),
+            # and no phi to train, so the last two have no frozen twin (``twin`` false).
+            for suffix, label, opt, twin in (
+                ("", "", (), True),
+                ("_mark", ", seen view marked", (f"{m}mark_visible=true",), True),
+                ("_t", ", chunk t only", (f"{m}lambda1=0.0",), True),
+                ("_heads", ", a decoder per camera", (heads,), True),
+                ("_heads_nomae", ", a decoder per camera, no L_MAE", (heads, f"{m}lambda2=0.0"), False),
                 *(
                     (
                         f"_heads_phi_{c}",
                         f", a decoder per camera, phi from {c} only",
                         (heads, f"{m}phi_views=[{c}]"),
+                        False,
                     )
                     for c in cams
                 ),
             ):
-                if fast and (suffix == "_heads_nomae" or "_phi_" in suffix):
+                if fast and not twin:
                     continue
                 p.rows.append(
                     Row(
@@ -1069,12 +1070,6 @@ def picture(name: str) -> Path | None:
     return path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
 
 
-def _save(fig, out: Path) -> Path:
-    from maeselect.eval.plots import save_figure
-
-    return save_figure(fig, out)
-
-
 def stages_png(d: dict) -> Path | None:
     """One picture per task, ``repro_<task>_stages.png``, from its results JSON: for every current row
     (a view-agnostic row once per camera), the success rate with its 95% Wilson interval, and beside
@@ -1088,6 +1083,8 @@ def stages_png(d: dict) -> Path | None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from maeselect.eval.plots import save_figure
 
     keys = list(rows)
     stages = list(next(iter(rows.values()))["stage_fractions"])
@@ -1117,7 +1114,7 @@ def stages_png(d: dict) -> Path | None:
     a2.legend(fontsize=6, loc="lower right")
     fig.suptitle(f"{d['task']}: every row, the same demonstrations and evaluation seeds", fontsize=9)
     fig.tight_layout()
-    return _save(fig, RESULTS / f"repro_{d['task']}_stages.png")
+    return save_figure(fig, RESULTS / f"repro_{d['task']}_stages.png")
 
 
 def views_png(d: dict) -> Path | None:
@@ -1132,6 +1129,8 @@ def views_png(d: dict) -> Path | None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from maeselect.eval.plots import save_figure
 
     cams = d["cameras"]
     fig, axes = plt.subplots(1, len(rows), figsize=(2.2 * len(rows) + 1, 2.6), sharey=True, squeeze=False)
@@ -1148,7 +1147,7 @@ def views_png(d: dict) -> Path | None:
     axes[0][-1].legend(fontsize=6)
     fig.suptitle(f"{d['task']}: the camera chosen, per task phase", fontsize=9)
     fig.tight_layout()
-    return _save(fig, RESULTS / f"repro_{d['task']}_views_per_phase.png")
+    return save_figure(fig, RESULTS / f"repro_{d['task']}_views_per_phase.png")
 
 
 def write_benchmarks(path: Path) -> Path:

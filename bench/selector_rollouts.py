@@ -26,10 +26,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 from maeselect.eval.plots import save_figure  # noqa: E402
-from maeselect.eval.report import write_json  # noqa: E402
+from maeselect.eval.report import outcome, write_json  # noqa: E402
 
 RESULTS = ROOT / "bench" / "results"
-KEYS = ("successes", "n_episodes", "success_rate", "ci95", "stage_fractions", "view_counts")
 
 
 def plot_curve(history: list[dict], cameras: list[str], path: Path, title: str) -> None:
@@ -99,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     folder = Path(a.work) / task_id / "eval"
     rep = evaluate(policy, task_id, eval_seeds, folder / f"{name}@select_untrained", resume=False)
-    res["before"] = {k: rep[k] for k in KEYS}
+    res["before"] = outcome(rep)
     print(f"untrained selector: {rep['successes']}/{rep['n_episodes']} {rep['ci95']}", flush=True)
     write_json(out, res)
 
@@ -131,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     # Evaluate what was saved, reloaded: the checkpoint a user would deploy.
     again = CheckpointPolicy.from_checkpoint(trained)
     rep = evaluate(again, task_id, eval_seeds, folder / f"{name}@select_rollouts", resume=False)
-    res["after"] = {k: rep[k] for k in KEYS}
+    res["after"] = outcome(rep)
     res["trained_checkpoint"] = str(trained)
     write_json(out, res)
     views = folder / f"{name}@select_rollouts" / "views.png"

@@ -34,7 +34,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-from maeselect.eval.report import write_json  # noqa: E402
+from maeselect.eval.report import outcome, write_json  # noqa: E402
 
 RESULTS = ROOT / "bench" / "results"
 
@@ -150,8 +150,7 @@ def main(argv: list[str] | None = None) -> int:
             resume=False,
             checkpoint=a.ckpt,
         )
-        keys = ("successes", "n_episodes", "success_rate", "ci95", "stage_fractions", "view_counts")
-        done["schedules"][spec] = {k: rep[k] for k in keys}
+        done["schedules"][spec] = outcome(rep)
         done["command"] = "python bench/view_schedule.py " + " ".join(
             argv if argv is not None else sys.argv[1:]
         )

@@ -207,8 +207,12 @@ class PolicyModule(L.LightningModule):
                     f"model.init_args.phi_views {list(phi_views)} must name some of data.cameras "
                     f"{self.cameras}"
                 )
-        # Which cameras' action losses reach phi: (V,) bool, all by default.
-        self._phi_cameras = torch.tensor([phi_views is None or c in phi_views for c in self.cameras])
+        # Which cameras' action losses reach phi: (V,) bool. Rebuilt from phi_views on loading.
+        self.register_buffer(
+            "_phi_cameras",
+            torch.tensor([phi_views is None or c in phi_views for c in self.cameras]),
+            persistent=False,
+        )
         self.register_buffer(
             "view_ids", torch.tensor([self.cameras.index(v) for v in (views or [])], dtype=torch.long)
         )
@@ -471,9 +475,9 @@ class PolicyModule(L.LightningModule):
     def _phi_sees(self, context: torch.Tensor, view: torch.Tensor) -> torch.Tensor:
         """``context`` (B, ...) with the samples whose camera ``view`` (B,) is not in ``phi_views``
         detached, so their action loss trains the decoder but not phi."""
-        if bool(self._phi_cameras.all()):
+        if self.hparams.phi_views is None:  # the paper: a Python test, no device sync per step
             return context
-        keep = self._phi_cameras.to(view.device)[view].view(-1, *[1] * (context.dim() - 1))
+        keep = self._phi_cameras[view].view(-1, *[1] * (context.dim() - 1))
         return torch.where(keep, context, context.detach())
 
     def _frame_keys(self, batch: ChunkBatch, offset: int, hidden: torch.Tensor) -> torch.Tensor | None:

@@ -170,6 +170,14 @@ def write_json(path: str | Path, obj) -> None:
     atomic_write_text(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
 
 
+def outcome(report: dict) -> dict:
+    """An eval.json's closed-loop figures, without its episodes and timings: what a results file
+    keeps of one evaluation (successes, n_episodes, success_rate, ci95, stage_fractions,
+    view_counts)."""
+    keys = ("successes", "n_episodes", "success_rate", "ci95", "stage_fractions", "view_counts")
+    return {k: report[k] for k in keys}
+
+
 def format_rate(report: dict) -> str:
     """``52% [38, 65]``: the success rate and its Wilson 95% interval, in percent."""
     lo, hi = report["ci95"]

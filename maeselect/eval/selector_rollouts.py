@@ -145,11 +145,11 @@ def train_selector(
     optimizer = torch.optim.Adam(selector.parameters(), lr=lr)
     draw = SampledChoice(torch.Generator().manual_seed(seed), floor)
     history: list[dict] = []
+    policy.choose = draw
     try:
         for u, start in enumerate(range(0, len(seeds), seeds_per_update)):
             group = list(seeds[start : start + seeds_per_update])
             traces, returns, successes = [], [], 0
-            policy.choose = draw
             for s in group:
                 for _ in range(runs):
                     draw.trace = Trace()
@@ -159,7 +159,6 @@ def train_selector(
                     traces.append(Trace(trace.contexts[:-1], trace.chunks[:-1], trace.choices[:-1]))
                     returns.append(float(record.max_reward))
                     successes += bool(record.success)
-            policy.choose = None
             r = torch.tensor(returns).view(len(group), runs)
             adv = leave_one_out(r).flatten() / (r.std() + 1e-6)
             loss = policy_gradient_loss(selector, traces, adv, floor)
