@@ -198,8 +198,10 @@ def plan(task: str, tables: list[str]) -> Plan:
             # camera without L_MAE (lambda2 = 0: whether reconstructing every view, which the
             # MAE-Diffusion rows train with too, holds back a phi that serves every camera); and a
             # decoder per camera whose phi learns from one camera's action losses alone (phi_views:
-            # whether sharing phi costs the camera it is trained for). The frozen path has no L_MAE
-            # and no phi to train, so the last two have no frozen twin (``twin`` false).
+            # whether sharing phi costs the camera it is trained for); and a decoder and a phi per
+            # camera (phi_per_view: a copy of the MV-MAE for each camera, the full-rank bound of any
+            # per-camera adapter). The frozen path has no L_MAE and no phi to train, so the last
+            # three have no frozen twin (``twin`` false).
             for suffix, label, opt, twin in (
                 ("", "", (), True),
                 ("_mark", ", seen view marked", (f"{m}mark_visible=true",), True),
@@ -214,6 +216,12 @@ def plan(task: str, tables: list[str]) -> Plan:
                         False,
                     )
                     for c in cams
+                ),
+                (
+                    "_per_view",
+                    ", a decoder and a phi per camera",
+                    (heads, f"{m}phi_per_view=true"),
+                    False,
                 ),
             ):
                 if fast and not twin:
@@ -230,20 +238,31 @@ def plan(task: str, tables: list[str]) -> Plan:
                         tuple(cams),
                     )
                 )
-            for key, label, opt in (
-                ("cf", "counterfactual, theta on the chosen view", (f"{m}objective=counterfactual",)),
+            cf = f"{m}objective=counterfactual"
+            for key, label, opt, twin in (
+                ("cf", "counterfactual, theta on the chosen view", (cf,), True),
+                ("cf_heads", "counterfactual, a decoder per camera", (cf, heads), True),
                 (
-                    "cf_heads",
-                    "counterfactual, a decoder per camera",
-                    (f"{m}objective=counterfactual", heads),
+                    "cf_per_view",
+                    "counterfactual, a decoder and a phi per camera",
+                    (cf, heads, f"{m}phi_per_view=true"),
+                    False,
                 ),
                 (
                     "cf_all",
                     "counterfactual, theta on every view",
-                    (f"{m}objective=counterfactual", f"{m}objective_args={{train_views: all}}"),
+                    (cf, f"{m}objective_args={{train_views: all}}"),
+                    True,
                 ),
-                ("ctx", "straight-through in context space", (f"{m}objective_args={{space: context}}",)),
+                (
+                    "ctx",
+                    "straight-through in context space",
+                    (f"{m}objective_args={{space: context}}",),
+                    True,
+                ),
             ):
+                if fast and not twin:
+                    continue
                 p.rows.append(
                     Row(
                         f"{pre}mae_select_{key}",

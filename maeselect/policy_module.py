@@ -27,7 +27,8 @@ paper's straight-through estimator by default, or the exact per-camera compariso
 - theta (decoder) and phi (MV-MAE) learn from L_total. With the straight-through estimator, the
   selector reads C_t undetached, so lambda1 L_action(t+T) reaches phi also through psi's input (the
   chain rule of L_total); no other term does. With ``phi_views`` (a diagnostic) only the named
-  cameras' action losses reach phi; the others train theta only.
+  cameras' action losses reach phi; the others train theta only. With ``phi_per_view`` every
+  camera has its own copy of phi, trained by its own samples' action losses and its share of L_MAE.
 - psi (selector) learns from lambda1 L_action(t+T) through the estimator, or from the
   counterfactual cross-entropy alone (which reads a detached C_t).
 - The anti-collapse terms (``entropy_weight``, ``balance_weight``) are not part of L_total: they
@@ -112,6 +113,9 @@ class PolicyModule(L.LightningModule):
         decoder_per_view: build the decoder once per camera and let each sample's camera choose
             which one acts (off by default: the paper shares one decoder); see
             :class:`~maeselect.models.decoders.per_view.PerViewDecoder`.
+        phi_per_view: one copy of the pretrained MV-MAE per camera, each fine-tuned by its own
+            camera's samples (off by default: the paper shares phi); see
+            :class:`~maeselect.models.per_view_observation.PerViewObservation`.
         phi_views: the cameras whose samples' action losses train the observation encoder (phi, the
             MV-MAE); a sample seen from another camera reaches its decoder through a detached context,
             so it trains theta only. Null (the default, the paper): every camera. L_MAE is untouched.
@@ -151,6 +155,7 @@ class PolicyModule(L.LightningModule):
         context_cache: bool = False,
         mark_visible: bool = False,
         decoder_per_view: bool = False,
+        phi_per_view: bool = False,
         phi_views: list[str] | None = None,
         selector: SelectorFactory | None = None,
         objective: str = "straight_through",
@@ -216,6 +221,12 @@ class PolicyModule(L.LightningModule):
         self.register_buffer(
             "view_ids", torch.tensor([self.cameras.index(v) for v in (views or [])], dtype=torch.long)
         )
+        for option, on in (("decoder_per_view", decoder_per_view), ("phi_per_view", phi_per_view)):
+            if on and views is not None and len(views) != 1:
+                raise ValueError(
+                    f"model.init_args.{option} needs one camera a sample (MAE-Select, or one fixed "
+                    f"view); model.init_args.views is {views}"
+                )
         self.observation = build_observation(
             observation,
             self.cameras,
@@ -227,12 +238,8 @@ class PolicyModule(L.LightningModule):
             freeze_mae=freeze_mae,
             context_cache=context_cache,
             mark_visible=mark_visible,
+            per_view=phi_per_view,
         )
-        if decoder_per_view and views is not None and len(views) != 1:
-            raise ValueError(
-                f"model.init_args.decoder_per_view needs one camera a sample (MAE-Select, or one fixed "
-                f"view); model.init_args.views is {views}"
-            )
         heads = [
             decoder(self.observation.out_dim, state_dim, action_dim, chunk_size)
             for _ in (self.cameras if decoder_per_view else [None])
@@ -287,6 +294,7 @@ class PolicyModule(L.LightningModule):
     def method(self) -> str:
         """A short label of the configured method (for reports): e.g. ``mae_select/diffusion``."""
         obs = {"mae_context": "mae", "mae_encoder": "mae_encoder"}.get(self.hparams.observation, "resnet")
+        obs += "_per_view" if self.hparams.get("phi_per_view") else ""
         per_view = isinstance(self.decoder, PerViewDecoder)
         one = self.decoder.heads[0] if per_view else self.decoder
         dec = type(one).__name__.replace("Decoder", "").lower()
@@ -345,6 +353,7 @@ class PolicyModule(L.LightningModule):
             "cameras": list(self.cameras),
             "views": list(self.views) if self.views is not None else None,
             "observation": hp.observation,
+            "phi_per_view": bool(hp.get("phi_per_view", False)),
             "decoder": type(self.decoder).__name__,
             "selector": type(self.selector).__name__ if self.selector is not None else None,
             "chunk_size": int(hp.chunk_size),

@@ -253,10 +253,17 @@ def build_observation(
     freeze_mae: bool = False,
     context_cache: bool = False,
     mark_visible: bool = False,
+    per_view: bool = False,
 ) -> ObservationEncoder:
-    """The observation encoder ``kind`` (one of :data:`OBSERVATIONS`) with its own options."""
+    """The observation encoder ``kind`` (one of :data:`OBSERVATIONS`) with its own options.
+
+    ``per_view``: one copy of the MV-MAE per camera
+    (:class:`~maeselect.models.per_view_observation.PerViewObservation`; ``mae_context`` only).
+    """
     if kind not in OBSERVATIONS:
         raise ValueError(f"model.init_args.observation {kind!r} is not one of {sorted(OBSERVATIONS)}")
+    if per_view and kind != "mae_context":
+        raise ValueError(f"model.init_args.phi_per_view is for observation: mae_context, not {kind}")
     if mark_visible and kind != "mae_context":
         raise ValueError(f"model.init_args.mark_visible is for observation: mae_context, not {kind}")
     if kind == "resnet":
@@ -266,10 +273,15 @@ def build_observation(
     if context_cache and kind != "mae_context":
         raise ValueError(f"model.init_args.context_cache is for observation: mae_context, not {kind}")
     if kind == "mae_context":
-        return MAEContext(
+        context = MAEContext(
             cameras, image_size, state_dim, mae_ckpt=mae_ckpt, mvmae=mvmae, freeze=freeze_mae,
             cache=context_cache, mark_visible=mark_visible,
         )
+        if per_view:
+            from maeselect.models.per_view_observation import PerViewObservation
+
+            return PerViewObservation(context, cameras)
+        return context
     return OBSERVATIONS[kind](
         cameras, image_size, state_dim, mae_ckpt=mae_ckpt, mvmae=mvmae, freeze=freeze_mae
     )

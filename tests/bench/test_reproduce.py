@@ -225,8 +225,10 @@ def test_plan_of_the_selection_and_fast_tables():
         "mae_agnostic_heads_nomae",
         "mae_agnostic_heads_phi_top",
         "mae_agnostic_heads_phi_left",
+        "mae_agnostic_per_view",
         "mae_select_cf",
         "mae_select_cf_heads",
+        "mae_select_cf_per_view",
         "mae_select_cf_all",
         "mae_select_ctx",
         "f_mae_diffusion_top",
@@ -253,6 +255,11 @@ def test_plan_of_the_selection_and_fast_tables():
     phi = rows["mae_agnostic_heads_phi_left"]
     assert heads in phi.args and "--model.init_args.phi_views=[left]" in phi.args and phi.evals
     assert "f_mae_agnostic_heads_phi_left" not in rows  # a frozen phi learns from no camera
+    copies = "--model.init_args.phi_per_view=true"
+    assert {heads, copies} <= set(rows["mae_agnostic_per_view"].args) and rows["mae_agnostic_per_view"].evals
+    assert {heads, copies} <= set(rows["mae_select_cf_per_view"].args)
+    assert "--model.init_args.objective=counterfactual" in rows["mae_select_cf_per_view"].args
+    assert not {"f_mae_agnostic_per_view", "f_mae_select_cf_per_view"} & set(rows)  # copies of a fixed phi
     assert set(reproduce.FAST) <= set(rows["f_mae_select_ctx"].args)
     assert not set(reproduce.FAST) & set(rows["mae_select_cf"].args)
 

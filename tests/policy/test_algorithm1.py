@@ -196,3 +196,59 @@ def test_phi_views_keeps_other_cameras_action_loss_out_of_phi():
     with pytest.raises(ValueError, match="phi_views cannot be combined with the pixel-space"):
         make_module(phi_views=[CAMERAS[1]])
     make_module(phi_views=[CAMERAS[1]], objective="counterfactual")  # no pixel path: allowed
+
+
+def test_phi_per_view_trains_each_cameras_own_mv_mae():
+    """phi_per_view: every camera has its own copy of the MV-MAE, all starting from the same
+    weights; a sample's action losses (chunk t and chunk t+T) train its camera's copy only, a mixed
+    batch gives each sample its own copy's context, L_MAE trains every copy, and a frozen MV-MAE
+    or a baseline that sees two cameras at once is refused."""
+    torch.manual_seed(0)
+    module = make_module(decoder_per_view=True, phi_per_view=True, stage_two_at=1.0, lambda2=1.0)
+    copies = module.observation.copies
+    assert len(copies) == len(CAMERAS)
+    for a, b in zip(copies[0].state_dict().values(), copies[1].state_dict().values(), strict=True):
+        assert torch.equal(a, b)
+    seen: dict[tuple[str, int], list[bool]] = {}
+    for seed in range(12):
+        torch.manual_seed(seed)
+        out = module.losses(make_batch(b=1, seed=seed))
+        for term in ("action", "next_action"):
+            module.zero_grad(set_to_none=True)
+            out[term].backward(retain_graph=True)
+            heads = [any(p.grad is not None for p in h.parameters()) for h in module.decoder.heads]
+            camera = heads.index(True)
+            seen[term, camera] = [
+                any(p.grad is not None and p.grad.abs().sum() > 0 for p in c.parameters()) for c in copies
+            ]
+    assert seen == {
+        ("action", 0): [True, False],
+        ("action", 1): [False, True],
+        ("next_action", 0): [True, False],
+        ("next_action", 1): [False, True],
+    }
+    out = module.losses(make_batch(b=4))
+    module.zero_grad(set_to_none=True)
+    out["mae"].backward()
+    assert all(any(p.grad is not None and p.grad.abs().sum() > 0 for p in c.parameters()) for c in copies)
+
+    # Routing: once the copies differ, a mixed batch gets what each copy gives its own rows.
+    with torch.no_grad():
+        for p in copies[1].parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    batch = make_batch(b=4)
+    views = batch["images"][:, :1].float() / 255
+    ids = torch.tensor([[0], [1], [1], [0]])
+    qpos = batch["qpos"]
+    mixed = module.observation(views, ids, qpos)
+    for i in range(4):
+        alone = copies[int(ids[i, 0])](views[i : i + 1], ids[i : i + 1], qpos[i : i + 1])
+        torch.testing.assert_close(mixed[i : i + 1], alone)
+    assert not torch.allclose(copies[0](views, ids, qpos), copies[1](views, ids, qpos))
+
+    with pytest.raises(ValueError, match="phi_per_view with freeze_mae: true"):
+        make_module(phi_per_view=True, freeze_mae=True, objective="counterfactual")
+    with pytest.raises(ValueError, match="phi_per_view needs one camera a sample"):
+        make_module(select=False, views=list(CAMERAS), phi_per_view=True)
+    with pytest.raises(ValueError, match="phi_per_view is for observation: mae_context"):
+        make_module(observation="resnet", phi_per_view=True)

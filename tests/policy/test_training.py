@@ -123,22 +123,28 @@ def test_stage_two_starts_at_half_the_epochs_and_survives_resume(bin_data, tmp_p
     assert rec3.stages == [1, 2, 2]
 
 
-@pytest.mark.parametrize("per_view", [False, True], ids=["one_decoder", "decoder_per_view"])
+@pytest.mark.parametrize(
+    "per_view",
+    [{}, {"decoder_per_view": True}, {"decoder_per_view": True, "phi_per_view": True}],
+    ids=["one_decoder", "decoder_per_view", "decoder_and_phi_per_view"],
+)
 def test_checkpoint_policy_roundtrip(bin_data, tmp_path, per_view):
     L.seed_everything(0)
     dm = datamodule(bin_data)
     t = trainer(tmp_path, 1)
-    module = sim_module(decoder_per_view=per_view)
+    module = sim_module(**per_view)
     t.fit(module, dm)
     path = tmp_path / "policy.ckpt"
     t.save_checkpoint(path)
     # Normalisation statistics travel inside the checkpoint.
     state = torch.load(path, weights_only=False)["state_dict"]
     assert torch.allclose(state["normalizer.qpos_offset"], module.normalizer.qpos_offset)
-    # With a decoder per camera both heads are saved, and both trained (each camera was drawn).
-    assert any(k.startswith("decoder.heads.1.") for k in state) == per_view
+    # With a decoder (a phi) per camera every camera's copy is saved.
+    assert any(k.startswith("decoder.heads.1.") for k in state) == bool(per_view)
+    assert any(k.startswith("observation.copies.1.mae.") for k in state) == ("phi_per_view" in per_view)
     if per_view:
-        assert module.method == "mae/diffusion_per_view/select"
+        obs = "mae_per_view" if "phi_per_view" in per_view else "mae"
+        assert module.method == f"{obs}/diffusion_per_view/select"
 
     rng = np.random.default_rng(0)
     frame = rng.integers(0, 256, (SIZE, SIZE, 3), dtype=np.uint8)

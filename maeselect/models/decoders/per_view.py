@@ -23,6 +23,7 @@ import torch
 from torch import nn
 
 from maeselect.models.decoders.base import ActionDecoder
+from maeselect.models.routing import camera_groups
 
 
 class PerViewDecoder(ActionDecoder):
@@ -48,22 +49,7 @@ class PerViewDecoder(ActionDecoder):
         self.heads = nn.ModuleList(heads)
 
     def _groups(self, view: torch.Tensor | None, b: int) -> list[tuple[int, torch.Tensor | None]]:
-        """``(camera, rows)`` for every camera present in ``view`` (B,); rows None = the whole batch."""
-        if view is None:
-            raise ValueError(
-                "PerViewDecoder needs the camera of every sample (view=(B,) indices): it routes each "
-                "to that camera's decoder; a policy that sees several cameras at once cannot use it"
-            )
-        if view.shape != (b,):
-            raise ValueError(f"PerViewDecoder: view must be ({b},); got {tuple(view.shape)}")
-        if b and (int(view.min()) < 0 or int(view.max()) >= len(self.heads)):
-            raise ValueError(
-                f"PerViewDecoder: view indices must be in [0, {len(self.heads)}); got {view.tolist()}"
-            )
-        present = torch.unique(view).tolist()
-        if len(present) == 1:
-            return [(int(present[0]), None)]
-        return [(int(v), (view == v).nonzero(as_tuple=True)[0]) for v in present]
+        return camera_groups(view, b, len(self.heads), "PerViewDecoder")
 
     def loss(
         self,
