@@ -20,7 +20,12 @@ Measured in one run, side by side, on this machine:
    against the chunk's duration;
 5. the saving from rendering only the selected camera instead of all candidate cameras;
 6. collection episodes/min against the raw physics-and-render rate (from
-   ``bench/results/sim_speed.json``, written by ``bench/sim_speed.py``).
+   ``bench/results/sim_speed.json``, written by ``bench/sim_speed.py``);
+7. the third target, a Table 1 row's minutes to a validation plateau (at most 60), from the
+   training run that ``bench/plateau.py`` judged (``--plateau``): a plateau is a property of a
+   whole training run, so it is copied, with its command, not measured here.
+
+``--copy-only`` refreshes 6 and 7 in an existing ``--out`` file without measuring anything.
 
 An entry is a config and CLI overrides: a fast path is measured by adding, e.g.,
 ``Entry("mae_select_frozen", "mae_select", ("--model.init_args.freeze_mae=true",))`` to ``ENTRIES``
@@ -303,6 +308,37 @@ def render_saving(episode_len: int, size: int = 72, reps: int = 30) -> dict:
     }
 
 
+PLATEAU = ROOT / "bench" / "results" / "epochs30" / "plateau_paper_path.json"
+
+
+def copied(result: dict, plateau: Path) -> dict:
+    """``result`` with the figures other benchmarks measured: collection (``sim_speed.json``) and
+    the plateau target (``plateau``, written by ``bench/plateau.py``)."""
+    sim = ROOT / "bench" / "results" / "sim_speed.json"
+    if sim.exists():
+        s = json.loads(sim.read_text())
+        result["collection"] = {
+            task: {
+                w: {k: v[w][k] for k in ("collect_eps_per_min", "raw_eps_per_min", "ratio")}
+                for w in ("workers_1", "workers_2")
+            }
+            for task, v in ((t, d["collection"]) for t, d in s["tasks"].items())
+        }
+        result["collection"]["source"] = "bench/results/sim_speed.json (python bench/sim_speed.py)"
+    if plateau.exists():
+        p = json.loads(plateau.read_text())
+        keep = ("task", "row", "metric", "epochs", "plateau_epoch", "minutes_to_plateau", "train_minutes")
+        where = plateau.resolve()
+        result["plateau"] = {
+            "what": "a Table 1 row at the CPU size reaches a validation plateau (three epochs within "
+            f"{p['within']:.0%}) within {p['target_minutes']:.0f} minutes",
+            "target_minutes": p["target_minutes"],
+            "rows": [{**{k: r.get(k) for k in keep}, "met": bool(r["meets_target"])} for r in p["rows"]],
+            "source": f"{where.relative_to(ROOT) if where.is_relative_to(ROOT) else where} ({p['command']})",
+        }
+    return result
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--paper", action="store_true", help="also the paper size (slow on a CPU)")
@@ -310,7 +346,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--device", default="cpu", help="torch device of training and of the policy (cpu, cuda)")
     p.add_argument("--batch-paper", type=int, default=4, help="batch at the paper size (a GPU: 32)")
     p.add_argument("--out", default=str(ROOT / "bench" / "results" / "perf.json"))
+    p.add_argument("--plateau", default=str(PLATEAU), help="bench/plateau.py's JSON of the plateau target")
+    p.add_argument("--copy-only", action="store_true", help="refresh only the copied figures of --out")
     args = p.parse_args(argv)
+    if args.copy_only:
+        path = Path(args.out)
+        if not path.exists():
+            raise SystemExit(f"perf: --copy-only needs an existing --out file; {path} does not exist")
+        write_json(path, copied(json.loads(path.read_text()), Path(args.plateau)))
+        print(f"refreshed the copied figures of {path}")
+        return 0
     torch.set_num_threads(os.cpu_count() or 1)
     device = torch.device(args.device)
     from maeselect.sim.collect import collect
@@ -348,17 +393,7 @@ def main(argv: list[str] | None = None) -> int:
         result["evaluation"] = eval_split(ckpt, tmp / "eval", args.episodes, args.device)
         result["latency_split"] = latency_split(ckpt, args.device)
         result["rendering"] = render_saving(int(result["evaluation"]["chunks_per_episode"] * CHUNK))
-    sim = ROOT / "bench" / "results" / "sim_speed.json"
-    if sim.exists():
-        s = json.loads(sim.read_text())
-        result["collection"] = {
-            task: {
-                w: {k: v[w][k] for k in ("collect_eps_per_min", "raw_eps_per_min", "ratio")}
-                for w in ("workers_1", "workers_2")
-            }
-            for task, v in ((t, d["collection"]) for t, d in s["tasks"].items())
-        }
-        result["collection"]["source"] = "bench/results/sim_speed.json (python bench/sim_speed.py)"
+    copied(result, Path(args.plateau))
     path = Path(args.out)
     write_json(path, result)
     print(json.dumps({k: v for k, v in result.items() if k != "training_and_latency"}, indent=2))

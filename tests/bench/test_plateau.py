@@ -73,3 +73,48 @@ def test_action_l1_metric_judges_the_sampled_chunk_error(tmp_path):
     row = doc["rows"][0]
     assert doc["metric"] == "action_l1" and row["metric"] == "val/action_l1"
     assert row["plateaued"] and row["plateau_epoch"] == 4 and row["minutes_to_plateau"] == 8.3
+
+
+def test_perf_copies_the_plateau_target_from_plateau_json(tmp_path):
+    """bench/perf.py --copy-only puts plateau.py's verdict into perf.json beside the speed targets,
+    and the README's table prints it with the epoch counted from 1; a missing --out is refused."""
+    import perf
+    import report
+
+    work, results = tmp_path / "repro", tmp_path / "results"
+    _metrics(work / "toy" / "runs" / "dp_left" / "version_0" / "metrics.csv",
+             [{"val/loss": v} for v in (0.5, 0.2, 0.1, 0.1, 0.102, 0.101)])
+    results.mkdir()
+    (results / "repro_toy.json").write_text(json.dumps({"rows": {"dp_left": {"train_wall_s": 600.0}}}))
+    judged = tmp_path / "plateau.json"
+    assert plateau.main(["--work", str(work), "--results", str(results), "--out", str(judged)]) == 0
+    out = tmp_path / "perf.json"
+    kept = {"x": {"what": "a measured ratio", "ratio": 1.9, "bound": 2.2, "met": True}}
+    out.write_text(json.dumps({"command": "python bench/perf.py", "targets": kept}))
+    assert perf.main(["--copy-only", "--out", str(out), "--plateau", str(judged)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["targets"] == kept  # nothing measured is touched
+    row = doc["plateau"]["rows"][0]
+    assert row["row"] == "dp_left" and row["minutes_to_plateau"] == 8.3 and row["met"]
+    assert str(judged) in doc["plateau"]["source"]
+    line = next(x for x in report.perf({**doc, **_perf_minimum()}) if "validation plateau" in x)
+    assert "epoch 5 of 6" in line and "| 8.3 | <= 60 |" in line
+    try:
+        perf.main(["--copy-only", "--out", str(tmp_path / "missing.json")])
+    except SystemExit as e:
+        assert "needs an existing --out file" in str(e)
+    else:
+        raise AssertionError("--copy-only without an --out file must be refused")
+
+
+def _perf_minimum() -> dict:
+    """The measured sections report.perf reads, at their smallest."""
+    return {
+        "evaluation": {"per_episode_s": {"physics_s": 1, "rendering_s": 1, "policy_s": 1}},
+        "loader": {"loader_samples_per_s": 1, "mae_select_train_samples_per_s": 1, "ratio": 1, "target": 4},
+        "rendering": {
+            "saving_fraction": 0.5,
+            "selected_only_s_per_episode": 1,
+            "all_candidates_s_per_episode": 2,
+        },
+    }
