@@ -54,13 +54,21 @@ def plot_curve(history: list[dict], cameras: list[str], path: Path, title: str) 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--ckpt", required=True, help="the view-choosing checkpoint whose selector trains")
-    ap.add_argument("--name", help="result name (default: the run folder's name, + _floor<f> with --floor)")
+    ap.add_argument(
+        "--name", help="result name (default: the run folder's name, + _floor<f>, + _after: --credit after)"
+    )
     ap.add_argument("--updates", type=int, default=25, help="selector updates (25)")
     ap.add_argument("--runs", type=int, default=4, help="runs of each training seed (4)")
     ap.add_argument("--seeds-per-update", type=int, default=4, help="training seeds per update (4)")
     ap.add_argument("--lr", type=float, default=1e-3, help="Adam's step size for psi (1e-3)")
     ap.add_argument(
         "--floor", type=float, default=0.0, help="each camera's least probability in a training draw (0)"
+    )
+    ap.add_argument(
+        "--credit",
+        choices=("episode", "after"),
+        default="episode",
+        help="what a choice is credited with: its episode's return, or what the episode gained after it",
     )
     ap.add_argument("--train-seed", type=int, default=200_000, help="first training seed (200000)")
     ap.add_argument("--episodes", type=int, default=50, help="evaluation episodes (50)")
@@ -76,7 +84,11 @@ def main(argv: list[str] | None = None) -> int:
 
     policy = CheckpointPolicy.from_checkpoint(a.ckpt)
     task_id = policy.task
-    name = a.name or Path(a.ckpt).parts[-4] + (f"_floor{a.floor:g}" if a.floor else "")
+    name = a.name or (
+        Path(a.ckpt).parts[-4]
+        + (f"_floor{a.floor:g}" if a.floor else "")
+        + ("_after" if a.credit == "after" else "")
+    )
     out = RESULTS / f"selector_rollouts_{task_id}_{name}.json"
     eval_seeds = range(a.seed, a.seed + a.episodes)
     train_seeds = list(range(a.train_seed, a.train_seed + a.updates * a.seeds_per_update))
@@ -86,7 +98,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{a.seed}..{a.seed + a.episodes - 1}"
         )
     settings = {
-        k: getattr(a, k) for k in ("updates", "runs", "seeds_per_update", "lr", "floor", "train_seed")
+        k: getattr(a, k)
+        for k in ("updates", "runs", "seeds_per_update", "lr", "floor", "credit", "train_seed")
     }
     res = {
         "checkpoint": a.ckpt,
@@ -121,6 +134,7 @@ def main(argv: list[str] | None = None) -> int:
         seeds_per_update=a.seeds_per_update,
         lr=a.lr,
         floor=a.floor,
+        credit=a.credit,
         seed=a.train_seed,
         on_update=on_update,
     )

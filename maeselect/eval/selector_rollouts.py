@@ -19,8 +19,15 @@ since ``reset(seed)`` re-seeds the policy: they differ by the cameras drawn), an
     L_psi = -(1 / E) sum_episodes sum_chunks A_episode log p_psi(v_chunk | C, a_hat),
 
 divided by the returns' standard deviation in the update (E: episodes in the update). The choice
-of an episode's last query never takes effect, so it is left out. With a ``floor`` f > 0 the draws
-come from ``(1 - V f) softmax + f``, so every camera keeps being tried (a selector that settles
+of an episode's last query never takes effect, so it is left out.
+
+With ``credit="after"`` a choice is credited only with what the episode gained after it: the
+choice at query k (which camera sees chunk k + 1) gets ``G_k = R - s_{k+1}``, where ``s_{k+1}`` is
+the stage reached before query k + 1, and its baseline is the mean ``G_k`` of the seed's other runs
+at the same query (0 for a run that had ended). A camera chosen after the grasp is then judged by
+the lift and the placing alone, not by a reach that happened before it.
+
+With a ``floor`` f > 0 the draws come from ``(1 - V f) softmax + f``, so every camera keeps being tried (a selector that settles
 on one camera early never learns where the other pays), and ``p_psi`` above is that mixture. At
 run time the trained selector acts by argmax, as any MAE-Select policy.
 """
@@ -83,15 +90,46 @@ class SampledChoice:
         return choice.to(logits.device)
 
 
+def after_each_choice(
+    returns: Sequence[float], stages: Sequence[Sequence[float]], runs: int
+) -> list[torch.Tensor]:
+    """Per-choice RLOO advantages for ``credit="after"`` (module docstring).
+
+    Args:
+        returns: each episode's R, ``runs`` consecutive episodes per seed.
+        stages: each episode's stage before every one of its credited choices' next query
+            (``s_{k+1}`` for choice k), one list per episode.
+    Returns:
+        One (n_i,) tensor per episode: ``G_k`` minus the mean ``G_k`` of the seed's other runs.
+    """
+    if runs < 2 or len(returns) % runs:
+        raise ValueError(
+            f"after_each_choice: {len(returns)} episodes are not whole seeds of {runs} >= 2 runs"
+        )
+    out: list[torch.Tensor] = []
+    for start in range(0, len(returns), runs):
+        gains = [torch.tensor([returns[i] - s for s in stages[i]]) for i in range(start, start + runs)]
+        longest = max(len(g) for g in gains)
+        padded = torch.stack([torch.cat([g, g.new_zeros(longest - len(g))]) for g in gains])  # (K, L)
+        adv = leave_one_out(padded.T).T if longest else padded
+        out += [adv[k, : len(g)] for k, g in enumerate(gains)]
+    return out
+
+
 def policy_gradient_loss(
-    selector: nn.Module, traces: Sequence[Trace], advantages: torch.Tensor, floor: float = 0.0
+    selector: nn.Module,
+    traces: Sequence[Trace],
+    advantages: torch.Tensor | Sequence[torch.Tensor],
+    floor: float = 0.0,
 ) -> torch.Tensor:
-    """L_psi (module docstring) for ``traces`` with one advantage each ((E,) tensor), drawn with
-    ``floor``."""
+    """L_psi (module docstring) for ``traces`` drawn with ``floor``: ``advantages`` is one per trace
+    ((E,) tensor), or one per choice (a (n_i,) tensor per trace)."""
+    if isinstance(advantages, torch.Tensor):
+        advantages = [advantages[i].expand(len(t.choices)) for i, t in enumerate(traces)]
     rows = [
-        (i, c, a, v)
-        for i, t in enumerate(traces)
-        for c, a, v in zip(t.contexts, t.chunks, t.choices, strict=True)
+        (adv, c, a, v)
+        for t, per in zip(traces, advantages, strict=True)
+        for adv, c, a, v in zip(per.tolist(), t.contexts, t.chunks, t.choices, strict=True)
     ]
     if not rows:
         return torch.zeros((), requires_grad=True)
@@ -99,9 +137,12 @@ def policy_gradient_loss(
     context = torch.cat([r[1] for r in rows]).to(device)
     chunk = torch.cat([r[2] for r in rows]).to(device)
     choice = torch.tensor([r[3] for r in rows], device=device)
-    adv = advantages.to(device)[torch.tensor([r[0] for r in rows], device=device)]
+    adv = torch.tensor([r[0] for r in rows], device=device)
     logp = draw_probs(selector(context, chunk), floor).log().gather(1, choice[:, None])[:, 0]
     return -(adv * logp).sum() / len(traces)
+
+
+CREDITS = ("episode", "after")
 
 
 def train_selector(
@@ -114,6 +155,7 @@ def train_selector(
     floor: float = 0.0,
     seed: int = 0,
     on_update: Callable[[dict], None] | None = None,
+    credit: str = "episode",
 ) -> list[dict]:
     """Train ``policy``'s selector in place from closed-loop episodes of ``task``.
 
@@ -124,6 +166,8 @@ def train_selector(
         lr: Adam's step size for psi.
         floor: every camera's least probability in a draw (see the module docstring).
         seed: seeds the camera draws.
+        credit: ``episode`` (each choice gets its episode's advantage) or ``after`` (what the
+            episode gained after the choice; see the module docstring).
         on_update: called with each update's summary (to write it down as it comes).
     Returns:
         One summary per update: ``update``, ``seeds``, ``mean_return``, ``successes``,
@@ -137,6 +181,8 @@ def train_selector(
         raise ValueError(
             f"train_selector: runs must be >= 2 (the baseline is the seed's other runs); got {runs}"
         )
+    if credit not in CREDITS:
+        raise ValueError(f"train_selector: credit must be one of {list(CREDITS)}; got {credit!r}")
     train = set(getattr(policy, "train_seeds", None) or [])
     if train & set(seeds):
         raise ValueError(f"train_selector: seeds {sorted(train & set(seeds))[:5]} are demonstration seeds")
@@ -149,7 +195,7 @@ def train_selector(
     try:
         for u, start in enumerate(range(0, len(seeds), seeds_per_update)):
             group = list(seeds[start : start + seeds_per_update])
-            traces, returns, successes = [], [], 0
+            traces, returns, stages, successes = [], [], [], 0
             for s in group:
                 for _ in range(runs):
                     draw.trace = Trace()
@@ -158,9 +204,15 @@ def train_selector(
                     # The last query's choice never takes effect.
                     traces.append(Trace(trace.contexts[:-1], trace.chunks[:-1], trace.choices[:-1]))
                     returns.append(float(record.max_reward))
+                    # Choice k sets the camera of chunk k + 1: what it earns starts at that query.
+                    stages.append([float(x) for x in record.chunk_stages[1 : len(trace.choices)]])
                     successes += bool(record.success)
             r = torch.tensor(returns).view(len(group), runs)
-            adv = leave_one_out(r).flatten() / (r.std() + 1e-6)
+            scale = r.std() + 1e-6
+            if credit == "episode":
+                adv = leave_one_out(r).flatten() / scale
+            else:
+                adv = [a / scale for a in after_each_choice(returns, stages, runs)]
             loss = policy_gradient_loss(selector, traces, adv, floor)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()

@@ -199,6 +199,41 @@ def test_leave_one_out_baseline_and_the_gradients_direction():
     assert float(floored.detach()) != float(unfloored.detach())
 
 
+def test_credit_after_each_choice_judges_a_choice_by_what_followed_it():
+    """credit="after": choice k earns R - s_{k+1}, against the seed's other runs at the same query
+    (0 where a run had ended); a choice made after the episode's last gain has nothing to earn, so
+    its advantage is the baseline's alone. One advantage per choice drives the loss."""
+    import torch
+
+    from maeselect.eval.selector_rollouts import (
+        Trace,
+        after_each_choice,
+        policy_gradient_loss,
+        train_selector,
+    )
+    from maeselect.models.selector import ViewSelector
+
+    # Seed of two runs: run 0 reaches stage 3 (gains at its 2nd and 3rd queries); run 1 stays at 1.
+    returns = [3.0, 1.0]
+    stages = [[1.0, 3.0, 3.0], [1.0, 1.0]]
+    adv = after_each_choice(returns, stages, runs=2)
+    assert [a.tolist() for a in adv] == [[2.0, 0.0, 0.0], [-2.0, 0.0]]
+    # The per-episode credit would give every choice of run 0 the same +2: here only the first.
+    with pytest.raises(ValueError, match="not whole seeds of 2"):
+        after_each_choice([1.0, 2.0, 3.0], [[], [], []], runs=2)
+    torch.manual_seed(0)
+    sel = ViewSelector(16, 3, 4, 2, hidden=16, depth=1, heads=2)
+    context, chunk = torch.randn(1, 5, 16), torch.randn(1, 4, 3)
+    traces = [Trace([context] * 3, [chunk] * 3, [1, 0, 0]), Trace([context] * 2, [chunk] * 2, [0, 1])]
+    per_choice = policy_gradient_loss(sel, traces, adv)
+    logp = sel(context, chunk).log_softmax(-1)[0]
+    expected = -(2.0 * logp[1] - 2.0 * logp[0]) / 2
+    assert torch.allclose(per_choice, expected)
+    selecting = type("Selecting", (), {"selecting": True})()
+    with pytest.raises(ValueError, match=r"credit must be one of \['episode', 'after'\]"):
+        train_selector(selecting, None, [0], credit="chunk")
+
+
 def test_selector_trained_from_episodes_is_saved_and_evaluated(ckpt, tmp_path, monkeypatch):
     """bench/selector_rollouts.py on a real tiny checkpoint: closed-loop training episodes, the
     trained selector saved where loading finds it (policy and EMA weights), evaluated before/after."""
@@ -210,9 +245,10 @@ def test_selector_trained_from_episodes_is_saved_and_evaluated(ckpt, tmp_path, m
     path, tmp = ckpt
     monkeypatch.setattr(selector_rollouts, "RESULTS", tmp_path)
     args = ["--ckpt", str(path), "--updates", "2", "--runs", "2", "--seeds-per-update", "1"]
-    args += ["--episodes", "2", "--work", str(tmp / "work"), "--name", "tiny"]
+    args += ["--episodes", "2", "--work", str(tmp / "work"), "--name", "tiny", "--credit", "after"]
     assert selector_rollouts.main(args) == 0
     rep = json.loads((tmp_path / "selector_rollouts_box_in_bin_tiny.json").read_text())
+    assert rep["settings"]["credit"] == "after"  # each choice credited with what followed it
     assert [h["update"] for h in rep["history"]] == [0, 1]
     assert all(h["episodes"] == 2 and abs(sum(h["view_share"].values()) - 1) < 1e-3 for h in rep["history"])
     assert rep["before"]["n_episodes"] == rep["after"]["n_episodes"] == 2
