@@ -166,13 +166,11 @@ def test_decoder_per_view_trains_each_camera_on_its_own_samples():
     assert any(p.grad is not None for p in single.decoder.heads[1].parameters())
 
 
-def test_phi_views_keeps_other_cameras_action_loss_out_of_phi():
-    """phi_views: a sample seen from a camera outside it trains its decoder but not the MV-MAE, on
-    chunk t and on chunk t+T alike; inside it, both learn. Bad names and the pixel-space estimator
-    in stage two are refused."""
-    module = make_module(decoder_per_view=True, phi_views=[CAMERAS[1]], stage_two_at=1.0, lambda2=0.0)
-    phi = list(module.observation.parameters())
-    seen: dict[tuple[str, int], bool] = {}
+def _who_learns(module, parts: list[torch.nn.Module]) -> dict[tuple[str, int], list[bool]]:
+    """For one-sample batches of 12 seeds: per (loss term, camera of the sample), which of ``parts``
+    receive a gradient. Exactly the sample's camera's decoder must learn (and, on chunk t+T, the
+    camera the module chose)."""
+    seen: dict[tuple[str, int], list[bool]] = {}
     for seed in range(12):
         torch.manual_seed(seed)
         out = module.losses(make_batch(b=1, seed=seed))
@@ -184,12 +182,22 @@ def test_phi_views_keeps_other_cameras_action_loss_out_of_phi():
             camera = heads.index(True)
             if term == "next_action":
                 assert camera == int(out["choice"])
-            seen[term, camera] = any(p.grad is not None and p.grad.abs().sum() > 0 for p in phi)
-    assert seen == {
-        ("action", 0): False,
-        ("action", 1): True,
-        ("next_action", 0): False,
-        ("next_action", 1): True,
+            seen[term, camera] = [
+                any(p.grad is not None and p.grad.abs().sum() > 0 for p in m.parameters()) for m in parts
+            ]
+    return seen
+
+
+def test_phi_views_keeps_other_cameras_action_loss_out_of_phi():
+    """phi_views: a sample seen from a camera outside it trains its decoder but not the MV-MAE, on
+    chunk t and on chunk t+T alike; inside it, both learn. Bad names and the pixel-space estimator
+    in stage two are refused."""
+    module = make_module(decoder_per_view=True, phi_views=[CAMERAS[1]], stage_two_at=1.0, lambda2=0.0)
+    assert _who_learns(module, [module.observation]) == {
+        ("action", 0): [False],
+        ("action", 1): [True],
+        ("next_action", 0): [False],
+        ("next_action", 1): [True],
     }
     with pytest.raises(ValueError, match=r"phi_views \['front'\] must name some of data.cameras"):
         make_module(phi_views=["front"], stage_two_at=1.0)
@@ -209,19 +217,7 @@ def test_phi_per_view_trains_each_cameras_own_mv_mae():
     assert len(copies) == len(CAMERAS)
     for a, b in zip(copies[0].state_dict().values(), copies[1].state_dict().values(), strict=True):
         assert torch.equal(a, b)
-    seen: dict[tuple[str, int], list[bool]] = {}
-    for seed in range(12):
-        torch.manual_seed(seed)
-        out = module.losses(make_batch(b=1, seed=seed))
-        for term in ("action", "next_action"):
-            module.zero_grad(set_to_none=True)
-            out[term].backward(retain_graph=True)
-            heads = [any(p.grad is not None for p in h.parameters()) for h in module.decoder.heads]
-            camera = heads.index(True)
-            seen[term, camera] = [
-                any(p.grad is not None and p.grad.abs().sum() > 0 for p in c.parameters()) for c in copies
-            ]
-    assert seen == {
+    assert _who_learns(module, list(copies)) == {
         ("action", 0): [True, False],
         ("action", 1): [False, True],
         ("next_action", 0): [True, False],
