@@ -27,9 +27,10 @@ the stage reached before query k + 1, and its baseline is the mean ``G_k`` of th
 at the same query (0 for a run that had ended). A camera chosen after the grasp is then judged by
 the lift and the placing alone, not by a reach that happened before it.
 
-With a ``floor`` f > 0 the draws come from ``(1 - V f) softmax + f``, so every camera keeps being tried (a selector that settles
-on one camera early never learns where the other pays), and ``p_psi`` above is that mixture. At
-run time the trained selector acts by argmax, as any MAE-Select policy.
+With a ``floor`` f > 0 the draws come from ``(1 - V f) softmax + f``, so every camera keeps
+being tried (a selector that settles on one camera early never learns where the other pays), and
+``p_psi`` above is that mixture. At run time the trained selector acts by argmax, as any
+MAE-Select policy.
 """
 
 from __future__ import annotations
