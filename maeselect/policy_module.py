@@ -294,7 +294,7 @@ class PolicyModule(L.LightningModule):
     def method(self) -> str:
         """A short label of the configured method (for reports): e.g. ``mae_select/diffusion``."""
         obs = {"mae_context": "mae", "mae_encoder": "mae_encoder"}.get(self.hparams.observation, "resnet")
-        obs += "_per_view" if self.hparams.get("phi_per_view") else ""
+        obs += "_per_view" if self.hparams.phi_per_view else ""
         per_view = isinstance(self.decoder, PerViewDecoder)
         one = self.decoder.heads[0] if per_view else self.decoder
         dec = type(one).__name__.replace("Decoder", "").lower()
@@ -353,7 +353,7 @@ class PolicyModule(L.LightningModule):
             "cameras": list(self.cameras),
             "views": list(self.views) if self.views is not None else None,
             "observation": hp.observation,
-            "phi_per_view": bool(hp.get("phi_per_view", False)),
+            "phi_per_view": bool(hp.phi_per_view),
             "decoder": type(self.decoder).__name__,
             "selector": type(self.selector).__name__ if self.selector is not None else None,
             "chunk_size": int(hp.chunk_size),

@@ -28,7 +28,7 @@ import torch
 from torch import nn
 
 from maeselect.models.observation import MAEContext, ObservationEncoder
-from maeselect.models.routing import camera_groups
+from maeselect.models.routing import camera_groups, in_batch_order
 
 
 class PerViewObservation(ObservationEncoder):
@@ -74,11 +74,9 @@ class PerViewObservation(ObservationEncoder):
         groups = camera_groups(view_ids[:, 0], b, len(self.copies), "PerViewObservation")
         if len(groups) == 1:
             return self.copies[groups[0][0]](views, view_ids, qpos)
-        parts = [(rows, self.copies[v](views[rows], view_ids[rows], qpos[rows])) for v, rows in groups]
-        out = parts[0][1].new_zeros(b, *parts[0][1].shape[1:])
-        for rows, context in parts:
-            out = out.index_copy(0, rows, context)
-        return out
+        return in_batch_order(
+            [(rows, self.copies[v](views[rows], view_ids[rows], qpos[rows])) for v, rows in groups], b
+        )
 
     def mae_loss(self, images: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor | None:
         """Sum over copies of L_MAE (Eq. 1), copy v on rows v, v + V, ... of ``images`` (B, V', 3, H, W)."""

@@ -3,7 +3,8 @@
 ``PerViewDecoder`` and ``PerViewObservation`` hold one module per camera and send sample i to
 ``modules[view[i]]``. Both group the batch the same way, here, so that a batch of one camera
 (the counterfactual objective's passes, evaluation with a fixed camera) runs the module on the
-whole batch unchanged, and every other batch runs each module once on its own rows.
+whole batch unchanged, and every other batch runs each module once on its own rows
+(:func:`camera_groups`), then puts the rows' results back in batch order (:func:`in_batch_order`).
 """
 
 from __future__ import annotations
@@ -31,3 +32,12 @@ def camera_groups(
     if len(present) == 1:
         return [(int(present[0]), None)]
     return [(int(v), (view == v).nonzero(as_tuple=True)[0]) for v in present]
+
+
+def in_batch_order(parts: list[tuple[torch.Tensor, torch.Tensor]], b: int) -> torch.Tensor:
+    """(B, ...) from ``(rows, out)`` pairs that cover the batch: ``out`` (len(rows), ...) of rows."""
+    first = parts[0][1]
+    out = first.new_zeros(b, *first.shape[1:])
+    for rows, part in parts:
+        out = out.index_copy(0, rows, part)
+    return out

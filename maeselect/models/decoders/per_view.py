@@ -23,7 +23,7 @@ import torch
 from torch import nn
 
 from maeselect.models.decoders.base import ActionDecoder
-from maeselect.models.routing import camera_groups
+from maeselect.models.routing import camera_groups, in_batch_order
 
 
 class PerViewDecoder(ActionDecoder):
@@ -77,10 +77,7 @@ class PerViewDecoder(ActionDecoder):
             for k, val in part_logs.items():
                 logs.setdefault(k, []).append(val)
         if reduction == "none":
-            out = parts[0][1].new_zeros(b)
-            for rows, loss in parts:
-                out = out.index_copy(0, rows, loss)
-            return out, {}
+            return in_batch_order(parts, b), {}
         # A head whose samples are all padding weighs nothing, as its steps would in one decoder's mean.
         steps = torch.stack(weights)
         w = steps / steps.sum().clamp(min=1.0)
@@ -99,8 +96,7 @@ class PerViewDecoder(ActionDecoder):
         groups = self._groups(view, b)
         if len(groups) == 1:
             return self.heads[groups[0][0]].sample(context, qpos, generator=generator)
-        out = context.new_zeros(b, self.chunk_size, self.action_dim)
-        for v, rows in groups:
-            chunk = self.heads[v].sample(context[rows], qpos[rows], generator=generator)
-            out = out.index_copy(0, rows, chunk)
-        return out
+        parts = [
+            (rows, self.heads[v].sample(context[rows], qpos[rows], generator=generator)) for v, rows in groups
+        ]
+        return in_batch_order(parts, b)
