@@ -53,6 +53,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
 import yaml  # noqa: E402
+from plateau import epoch_label  # noqa: E402
 from policy_speed import measure_side_by_side  # noqa: E402
 
 from maeselect.eval.report import write_json  # noqa: E402
@@ -333,7 +334,14 @@ def copied(result: dict, plateau: Path) -> dict:
             "what": "a Table 1 row at the CPU size reaches a validation plateau (three epochs within "
             f"{p['within']:.0%}) within {p['target_minutes']:.0f} minutes",
             "target_minutes": p["target_minutes"],
-            "rows": [{**{k: r.get(k) for k in keep}, "met": bool(r["meets_target"])} for r in p["rows"]],
+            "rows": [
+                {
+                    **{k: r.get(k) for k in keep},
+                    "plateau_at_epoch": epoch_label(r.get("plateau_epoch")),
+                    "met": bool(r["meets_target"]),
+                }
+                for r in p["rows"]
+            ],
             "source": f"{where.relative_to(ROOT) if where.is_relative_to(ROOT) else where} ({p['command']})",
         }
     return result

@@ -59,6 +59,11 @@ def plateau_epoch(losses: list[float], within: float) -> int | None:
     return None
 
 
+def epoch_label(epoch: int | None) -> str:
+    """The epoch, counted from 1, that a 0-based ``plateau_epoch`` names; ``-`` for none."""
+    return "-" if epoch is None else str(epoch + 1)
+
+
 def row_report(
     task: str, key: str, run_dir: Path, row: dict, within: float, minutes: float, metric: str = "loss"
 ) -> dict | None:
@@ -137,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     print("| task | row | epochs | last three within | plateau at epoch | train min | minutes to plateau |")
     print("|---|---|---:|---:|---:|---:|---:|")
     for r in report:
-        at = "-" if r["plateau_epoch"] is None else r["plateau_epoch"] + 1
+        at = epoch_label(r["plateau_epoch"])
         print(f"| {r['task']} | {r['row']} | {r['epochs']} | {r['last_three_spread']:.1%} | {at} | "
               f"{r['train_minutes']} | {r['minutes_to_plateau'] or '-'} |")
     return 0

@@ -163,14 +163,10 @@ def perf(d: dict) -> list[str]:
             )
     if "plateau" in d:
         pl = d["plateau"]
-
-        def at(epoch: int | None) -> str:  # plateau.py counts epochs from 0
-            return "-" if epoch is None else str(epoch + 1)
-
         for r in pl["rows"]:
             lines.append(
                 f"| minutes to a validation plateau, `{r['task']}` `{r['row']}` ({r['metric']}; epoch "
-                f"{at(r['plateau_epoch'])} of {r['epochs']}; from `{pl['source']}`) "
+                f"{r['plateau_at_epoch']} of {r['epochs']}; from `{pl['source']}`) "
                 f"| {r['minutes_to_plateau']} | <= {pl['target_minutes']:.0f} |"
             )
     return lines
