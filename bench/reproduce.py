@@ -42,7 +42,9 @@ Training runs go to ``repro/`` (ignored by git): ``repro/<task>/runs/<row>``, ev
 ``budget``: ``{wall_clock_s: W, reference: <results folder>}``. Each row then trains for the whole
 epochs nearest to W seconds at its own time per epoch, read from the same row of the reference
 (equal-epoch) results, which must have the same settings but the epochs: the budget is measured on
-this machine, and a rerun trains the same steps however busy the machine is. A row whose epochs
+this machine, and a rerun trains the same steps however busy the machine is. ``time_from: <task>``
+in the budget takes the times per epoch from another task's equal-epoch rows instead, where each
+row's epoch is the same work (same settings and steps per epoch; checked). A row whose epochs
 come out equal to its reference row's is that row, reused. ``subdir`` keeps such runs apart from the
 equal-epoch ones (``repro/<task>/<subdir>/runs/<row>``; the demonstrations and the MV-MAE are
 shared). BENCHMARKS.md shows every budget folder under the report's results folder as its own table:
@@ -426,9 +428,30 @@ def reference_row(task: str, row: Row, s: dict) -> dict:
     return r
 
 
-def budget_epochs(ref: dict, s: dict) -> int:
-    """The whole epochs nearest to the budget's seconds at the time per epoch of reference row ``ref``."""
-    per_epoch = ref["train_wall_s"] / ref["epochs"]
+def seconds_per_epoch(task: str, row: Row, s: dict, own: dict) -> float:
+    """Row ``row``'s time per epoch for a wall-clock ``budget``: its equal-epoch run ``own``'s, or,
+    with ``budget.time_from: <task>``, that task's run of the same row.
+
+    A second task's time carries over only where the epoch is the same work: the same settings and
+    the same optimizer steps per epoch (the same demonstrations' count and length, cameras, batch).
+    It lets a task whose equal-epoch rows ran under uneven load borrow the times of one whose rows
+    ran two side by side.
+    """
+    other = s["budget"].get("time_from")
+    if not other or other == task:
+        return own["train_wall_s"] / own["epochs"]
+    ref = reference_row(other, row, s)
+    if ref["steps"] / ref["epochs"] != own["steps"] / own["epochs"]:
+        raise SystemExit(
+            f"reproduce: budget.time_from {other!r}: row {row.key!r} takes {ref['steps'] / ref['epochs']:g} "
+            f"steps an epoch there and {own['steps'] / own['epochs']:g} on {task!r}, so its time per epoch "
+            "does not carry over; leave time_from out to use the task's own times"
+        )
+    return ref["train_wall_s"] / ref["epochs"]
+
+
+def budget_epochs(per_epoch: float, s: dict) -> int:
+    """The whole epochs nearest to the budget's seconds at ``per_epoch`` seconds an epoch."""
     return max(1, round(float(s["budget"]["wall_clock_s"]) / per_epoch))
 
 
@@ -793,7 +816,9 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
 
     # Under a wall-clock budget: each row's equal-epoch reference and the epochs it gives the row.
     refs = {r.key: reference_row(task, r, s) for r in rows} if s.get("budget") else {}
-    epochs = {key: budget_epochs(ref, s) for key, ref in refs.items()}
+    epochs = {
+        r.key: budget_epochs(seconds_per_epoch(task, r, s, refs[r.key]), s) for r in rows if r.key in refs
+    }
 
     def wanted(r: Row) -> str:
         return row_settings(r.method, r.views, s, r.args, epochs.get(r.key))

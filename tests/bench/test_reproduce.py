@@ -290,12 +290,12 @@ def test_equal_wall_clock_budget_reuses_trains_and_reports(toy):
     ref = run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")["rows"]
     budget_file = toy / "budget.yaml"
 
-    def budget(seconds: float) -> None:
+    def budget(seconds: float, **more) -> None:
         budget_file.write_text(
             yaml.safe_dump(
                 {
                     "base": "size.yaml",
-                    "budget": {"wall_clock_s": seconds, "reference": str(toy / "results")},
+                    "budget": {"wall_clock_s": seconds, "reference": str(toy / "results"), **more},
                     "subdir": "wallclock",
                 }
             )
@@ -342,3 +342,19 @@ def test_equal_wall_clock_budget_reuses_trains_and_reports(toy):
     # A row the reference never ran has no time per epoch: the error names it and the file.
     with pytest.raises(SystemExit, match=r"'dp_wrist'.*repro_pick_up_cup\.json"):
         call("dp_wrist")
+
+    # time_from: the times per epoch of another task's rows, here one where dp_front's epoch took
+    # twice as long. The same budget then buys it one epoch instead of two.
+    other = json.loads((toy / "results" / "repro_pick_up_cup.json").read_text())
+    other["task"] = "phone_on_base"
+    other["rows"]["dp_front"]["train_wall_s"] *= 2
+    other_file = toy / "results" / "repro_phone_on_base.json"
+    other_file.write_text(json.dumps(other))
+    budget(ref["dp_front"]["train_wall_s"], time_from="phone_on_base")
+    r = call("dp_front")["dp_front"]
+    assert not r.get("reused") and r["epochs"] == 1 and "--trainer.max_epochs=1" in r["command"]
+    # Its time carries over only where an epoch is the same work there: the same steps an epoch.
+    other["rows"]["dp_front"]["steps"] *= 2
+    other_file.write_text(json.dumps(other))
+    with pytest.raises(SystemExit, match=r"time_from 'phone_on_base'.*'dp_front'.*steps an epoch"):
+        call("dp_front")
