@@ -251,6 +251,15 @@ def plan(task: str, tables: list[str]) -> Plan:
                     False,
                 ),
                 (
+                    # Each camera's decoder and phi then learn chunk t+T from every sample, not only
+                    # from those whose camera was chosen: whether the per-camera policy's fewer
+                    # samples are what it still loses.
+                    "cf_all_per_view",
+                    "counterfactual, a decoder and a phi per camera, theta on every view",
+                    (cf, heads, f"{m}phi_per_view=true", f"{m}objective_args={{train_views: all}}"),
+                    False,
+                ),
+                (
                     "cf_all",
                     "counterfactual, theta on every view",
                     (cf, f"{m}objective_args={{train_views: all}}"),

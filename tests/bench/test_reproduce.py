@@ -229,6 +229,7 @@ def test_plan_of_the_selection_and_fast_tables():
         "mae_select_cf",
         "mae_select_cf_heads",
         "mae_select_cf_per_view",
+        "mae_select_cf_all_per_view",
         "mae_select_cf_all",
         "mae_select_ctx",
         "f_mae_diffusion_top",
@@ -259,7 +260,10 @@ def test_plan_of_the_selection_and_fast_tables():
     assert {heads, copies} <= set(rows["mae_agnostic_per_view"].args) and rows["mae_agnostic_per_view"].evals
     assert {heads, copies} <= set(rows["mae_select_cf_per_view"].args)
     assert "--model.init_args.objective=counterfactual" in rows["mae_select_cf_per_view"].args
-    assert not {"f_mae_agnostic_per_view", "f_mae_select_cf_per_view"} & set(rows)  # copies of a fixed phi
+    every = "--model.init_args.objective_args={train_views: all}"
+    assert {heads, copies, every} <= set(rows["mae_select_cf_all_per_view"].args)
+    fixed_phi_copies = {f"f_mae_{k}_per_view" for k in ("agnostic", "select_cf", "select_cf_all")}
+    assert not fixed_phi_copies & set(rows)
     assert set(reproduce.FAST) <= set(rows["f_mae_select_ctx"].args)
     assert not set(reproduce.FAST) & set(rows["mae_select_cf"].args)
 

@@ -206,6 +206,33 @@ def test_phi_views_keeps_other_cameras_action_loss_out_of_phi():
     make_module(phi_views=[CAMERAS[1]], objective="counterfactual")  # no pixel path: allowed
 
 
+def test_counterfactual_on_every_view_trains_every_cameras_decoder_and_phi():
+    """Counterfactual with a decoder and a phi per camera: chunk t+T's loss trains every camera's
+    decoder and MV-MAE copy under ``train_views: all``, and only the chosen camera's under
+    ``chosen``."""
+
+    def learns(parts) -> list[bool]:
+        return [any(p.grad is not None and p.grad.abs().sum() > 0 for p in m.parameters()) for m in parts]
+
+    for train_views in ("all", "chosen"):
+        torch.manual_seed(0)
+        module = make_module(
+            decoder_per_view=True,
+            phi_per_view=True,
+            objective="counterfactual",
+            objective_args={"train_views": train_views},
+            lambda2=0.0,
+        )
+        module.set_stage(2)
+        out = module.losses(make_batch(b=1))
+        module.zero_grad(set_to_none=True)
+        out["next_action"].backward()
+        chosen = int(out["choice"])
+        want = [True] * len(CAMERAS) if train_views == "all" else [v == chosen for v in range(len(CAMERAS))]
+        assert learns(module.decoder.heads) == want
+        assert learns(module.observation.copies) == want
+
+
 def test_phi_per_view_trains_each_cameras_own_mv_mae():
     """phi_per_view: every camera has its own copy of the MV-MAE, all starting from the same
     weights; a sample's action losses (chunk t and chunk t+T) train its camera's copy only, a mixed
