@@ -982,11 +982,17 @@ def budget_md(budgets: list[dict]) -> list[str]:
     out = []
     for d in budgets:
         w = d["size"]["budget"]["wall_clock_s"]
+        other = d["size"]["budget"].get("time_from")
+        table = (
+            f"`{other}`'s equal-epoch table (the same work an epoch as on this task)"
+            if other and other != d["task"]
+            else "the equal-epoch table"
+        )
         out += [
             f"## {d['task']}: equal training wall-clock, {w / 60:.1f} min a row",
             "",
             f"Every row trained for the whole epochs nearest to {w:.0f} s at its own time per epoch in "
-            "the equal-epoch table (the same settings otherwise; two rows side by side on 2 cores), "
+            f"{table} (the same settings otherwise; two rows side by side on 2 cores), "
             f"then was evaluated on the same seeds. Size file `bench/{d['size_file']}`; rows marked "
             "reused are the equal-epoch run itself (the budget gave it the same epochs). The train "
             "minutes below are each run's own wall time under whatever else ran beside it; the "
@@ -1240,6 +1246,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     a = ap.parse_args(argv)
     report_from = RESULTS  # the report reads the main results (a --results folder is one of its parts)
+    size_from = SIZE_FILE
     if a.size:
         if not Path(a.size).is_file():
             ap.error(f"--size {a.size}: no such file (a size file like bench/repro_cpu.yaml)")
@@ -1247,14 +1254,16 @@ def main(argv: list[str] | None = None) -> int:
     if a.results:
         RESULTS = Path(a.results).resolve()
         RESULTS.mkdir(parents=True, exist_ok=True)
-    if not a.report:
-        if not a.task:
-            ap.error("--task is required (or --report)")
-        path = reproduce(
-            a.task, a.tables.split(","), Path(a.work), a.rows.split(",") if a.rows else None, a.fresh
-        )
-        print(f"results: {path}")
-    RESULTS = report_from
+    try:
+        if not a.report:
+            if not a.task:
+                ap.error("--task is required (or --report)")
+            path = reproduce(
+                a.task, a.tables.split(","), Path(a.work), a.rows.split(",") if a.rows else None, a.fresh
+            )
+            print(f"results: {path}")
+    finally:  # an error must not leave the next in-process call with this call's folder and size
+        RESULTS, SIZE_FILE = report_from, size_from
     print(f"wrote {write_benchmarks(Path(a.benchmarks))}")
     return 0
 

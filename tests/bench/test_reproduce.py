@@ -357,6 +357,7 @@ def test_equal_wall_clock_budget_reuses_trains_and_reports(toy):
     budget(ref["dp_front"]["train_wall_s"], time_from="phone_on_base")
     r = call("dp_front")["dp_front"]
     assert not r.get("reused") and r["epochs"] == 1 and "--trainer.max_epochs=1" in r["command"]
+    assert "time per epoch in `phone_on_base`'s equal-epoch table" in (toy / "B.md").read_text()
     # Its time carries over only where an epoch is the same work there: the same steps an epoch.
     other["rows"]["dp_front"]["steps"] *= 2
     other_file.write_text(json.dumps(other))
