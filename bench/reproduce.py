@@ -1212,7 +1212,7 @@ def views_png(d: dict) -> Path | None:
 def write_benchmarks(path: Path) -> Path:
     """BENCHMARKS.md from the results in RESULTS, with the wall-clock budget results of its subfolders."""
     folder = RESULTS
-    tmp = path.with_name(".BENCHMARKS.md.tmp")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")  # two calls ending together: two names
     results = [json.loads(p.read_text()) for p in sorted(folder.glob("repro_*.json"))]
     results = [d for d in results if d.get("rows")]
     budgets = [json.loads(p.read_text()) for p in sorted(folder.glob("*/repro_*.json"))]
