@@ -984,7 +984,7 @@ def budget_md(budgets: list[dict]) -> list[str]:
         w = d["size"]["budget"]["wall_clock_s"]
         other = d["size"]["budget"].get("time_from")
         table = (
-            f"`{other}`'s equal-epoch table (the same work an epoch as on this task)"
+            f"`{other}`'s equal-epoch table, where an epoch is the same work as on this task"
             if other and other != d["task"]
             else "the equal-epoch table"
         )
