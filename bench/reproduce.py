@@ -191,7 +191,7 @@ def plan(task: str, tables: list[str]) -> Plan:
             # The selector never trains here; on the frozen path its (unused) estimator must still be one
             # that needs no backward through the MV-MAE.
             unused = (f"{m}objective_args={{space: context}}",) if fast else ()
-            heads = f"{m}decoder_per_view=true"
+            heads, copies = f"{m}decoder_per_view=true", f"{m}phi_per_view=true"
             # The one policy for every view (the selector never switched on), alone and with each
             # candidate fix of what sharing it costs: the seen view's context tokens flagged for the
             # decoder (mark_visible); chunk t alone (lambda1 = 0: whether the paper's weight on chunk
@@ -222,7 +222,7 @@ def plan(task: str, tables: list[str]) -> Plan:
                 (
                     "_per_view",
                     ", a decoder and a phi per camera",
-                    (heads, f"{m}phi_per_view=true"),
+                    (heads, copies),
                     False,
                 ),
             ):
@@ -240,14 +240,14 @@ def plan(task: str, tables: list[str]) -> Plan:
                         tuple(cams),
                     )
                 )
-            cf = f"{m}objective=counterfactual"
+            cf, every = f"{m}objective=counterfactual", f"{m}objective_args={{train_views: all}}"
             for key, label, opt, twin in (
                 ("cf", "counterfactual, theta on the chosen view", (cf,), True),
                 ("cf_heads", "counterfactual, a decoder per camera", (cf, heads), True),
                 (
                     "cf_per_view",
                     "counterfactual, a decoder and a phi per camera",
-                    (cf, heads, f"{m}phi_per_view=true"),
+                    (cf, heads, copies),
                     False,
                 ),
                 (
@@ -256,13 +256,13 @@ def plan(task: str, tables: list[str]) -> Plan:
                     # samples are what it still loses.
                     "cf_all_per_view",
                     "counterfactual, a decoder and a phi per camera, theta on every view",
-                    (cf, heads, f"{m}phi_per_view=true", f"{m}objective_args={{train_views: all}}"),
+                    (cf, heads, copies, every),
                     False,
                 ),
                 (
                     "cf_all",
                     "counterfactual, theta on every view",
-                    (cf, f"{m}objective_args={{train_views: all}}"),
+                    (cf, every),
                     True,
                 ),
                 (
@@ -450,11 +450,12 @@ def seconds_per_epoch(task: str, row: Row, s: dict, own: dict) -> float:
     if not other or other == task:
         return own["train_wall_s"] / own["epochs"]
     ref = reference_row(other, row, s)
-    if ref["steps"] / ref["epochs"] != own["steps"] / own["epochs"]:
+    there, here = ref["steps"] / ref["epochs"], own["steps"] / own["epochs"]
+    if there != here:
         raise SystemExit(
-            f"reproduce: budget.time_from {other!r}: row {row.key!r} takes {ref['steps'] / ref['epochs']:g} "
-            f"steps an epoch there and {own['steps'] / own['epochs']:g} on {task!r}, so its time per epoch "
-            "does not carry over; leave time_from out to use the task's own times"
+            f"reproduce: budget.time_from {other!r}: row {row.key!r} takes {there:g} steps an epoch "
+            f"there and {here:g} on {task!r}, so its time per epoch does not carry over; leave "
+            "time_from out to use the task's own times"
         )
     return ref["train_wall_s"] / ref["epochs"]
 
@@ -824,10 +825,11 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
             mine.add(key)
 
     # Under a wall-clock budget: each row's equal-epoch reference and the epochs it gives the row.
-    refs = {r.key: reference_row(task, r, s) for r in rows} if s.get("budget") else {}
-    epochs = {
-        r.key: budget_epochs(seconds_per_epoch(task, r, s, refs[r.key]), s) for r in rows if r.key in refs
-    }
+    refs: dict[str, dict] = {}
+    epochs: dict[str, int] = {}
+    if s.get("budget"):
+        refs = {r.key: reference_row(task, r, s) for r in rows}
+        epochs = {r.key: budget_epochs(seconds_per_epoch(task, r, s, refs[r.key]), s) for r in rows}
 
     def wanted(r: Row) -> str:
         return row_settings(r.method, r.views, s, r.args, epochs.get(r.key))
