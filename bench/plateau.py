@@ -4,7 +4,8 @@ The target of the training-speed issue: a Table 1 row at the CPU size reaches a 
 its last three epochs' ``val/loss`` within 5% of each other ((max - min) / min), in at most 60
 minutes on this machine. This reads what the rows of ``bench/reproduce.py`` already logged (each
 run's Lightning ``metrics.csv`` under ``repro/<task>/runs/<row>/``) and their ``train_wall_s`` from
-``bench/results/repro_<task>.json``; it trains nothing.
+``bench/results/repro_<task>.json``; it trains nothing. A results file whose size file names a
+``subdir`` (``--results bench/results/epochs16``) is judged on the runs in ``repro/<task>/<subdir>/``.
 
 For a row that chooses its camera ``val/loss`` holds the selector's cross-entropy too (from stage
 two on), so its plateau is judged on ``val/action`` + ``val/next_action`` where logged; the row
@@ -124,9 +125,11 @@ def main(argv: list[str] | None = None) -> int:
         res = Path(a.results) / f"repro_{task}.json"
         if not res.exists():
             raise SystemExit(f"{res}: no results of task {task!r}; run bench/reproduce.py --task {task}")
-        rows = json.loads(res.read_text())["rows"]
-        for key, row in sorted(rows.items()):
-            got = row_report(task, key, work / task / "runs" / key, row, a.within, a.minutes, a.metric)
+        d = json.loads(res.read_text())
+        # a size with a folder of its own (bench/repro_cpu_16ep.yaml's ``subdir``) ran its rows there
+        home = work / task / d["size"]["subdir"] if d.get("size", {}).get("subdir") else work / task
+        for key, row in sorted(d["rows"].items()):
+            got = row_report(task, key, home / "runs" / key, row, a.within, a.minutes, a.metric)
             if got is not None:
                 report.append(got)
     doc = {

@@ -1,6 +1,8 @@
 # bench/repro_cpu.yaml with 30 policy epochs instead of 10 (everything else, the MV-MAE included, the
 # same): does a CPU row improve and flatten with three times the budget? Results go to their own
 # folder: python bench/reproduce.py --size bench/repro_cpu_30ep.yaml --results bench/results/epochs30 ...
+# Its runs go to repro/<task>/epochs30/ (`subdir`). Its first runs, before the subdir, replaced the
+# equal-epoch run folders of the same rows.
 # The fixed CPU size of bench/reproduce.py (issue 7), chosen on baseline probes only (Diffusion
 # Policy, ACT, MAE-Diffusion; never MAE-Select): see "How the CPU size was chosen" in BENCHMARKS.md.
 # Every policy row gets configs/<task>_<method>.yaml + configs/cpu.yaml + `policy` below (+ `resnet`
@@ -12,6 +14,7 @@
 episodes: 50              # demonstrations, seeds 0..49 (the paper's 50)
 collect_image_size: 72    # frames stored at the training image size (no resize)
 jobs: 2                   # rows trained side by side, 1 thread each on 2 cores
+subdir: epochs30
 policy:
   trainer: {max_epochs: 30, limit_train_batches: null, limit_val_batches: 4}
   data:

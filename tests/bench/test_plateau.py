@@ -75,6 +75,22 @@ def test_action_l1_metric_judges_the_sampled_chunk_error(tmp_path):
     assert row["plateaued"] and row["plateau_epoch"] == 4 and row["minutes_to_plateau"] == 8.3
 
 
+def test_a_size_with_its_own_folder_is_judged_on_the_runs_there(tmp_path):
+    """A results file of a size with a ``subdir`` (bench/repro_cpu_16ep.yaml) is judged on
+    repro/<task>/<subdir>/runs, not on the equal-epoch runs of the same rows beside it."""
+    work, results = tmp_path / "repro", tmp_path / "epochs16"
+    _metrics(work / "toy" / "runs" / "dp_left" / "version_0" / "metrics.csv",
+             [{"val/loss": v} for v in (0.5, 0.2, 0.1)])  # the equal-epoch run: not flat
+    _metrics(work / "toy" / "epochs16" / "runs" / "dp_left" / "version_0" / "metrics.csv",
+             [{"val/loss": v} for v in (0.5, 0.2, 0.1, 0.1, 0.101)])
+    results.mkdir()
+    (results / "repro_toy.json").write_text(json.dumps({
+        "size": {"subdir": "epochs16"}, "rows": {"dp_left": {"train_wall_s": 500.0, "epochs": 5}}}))
+    assert plateau.main(["--work", str(work), "--results", str(results), "--tasks", "toy"]) == 0
+    row = json.loads((results / "plateau.json").read_text())["rows"][0]
+    assert row["epochs"] == 5 and row["plateaued"] and row["plateau_epoch"] == 4
+
+
 def test_perf_copies_the_plateau_target_from_plateau_json(tmp_path):
     """bench/perf.py --copy-only puts plateau.py's verdict into perf.json beside the speed targets,
     and the README's table prints it with the epoch counted from 1; a missing --out is refused."""
