@@ -661,21 +661,37 @@ def steps_of(ckpt: Path) -> int:
     return int(torch.load(ckpt, map_location="cpu", weights_only=False).get("global_step", 0))
 
 
-def final_val_l1(run_dir: Path) -> float | None:
-    """The last epoch's validation chunk L1 (``val/action_l1``, physical units) of a run's CSV log.
+def final_val_l1s(run_dir: Path) -> dict[str, float]:
+    """The last epoch's validation chunk L1s (physical units) of a run's CSV log: ``val/action_l1``
+    under ``""`` and, for a policy that sees more than one camera, ``val/action_l1/<camera>`` under
+    the camera's name.
 
     Reported next to the success rate because the two disagree: offline error does not rank the rows
-    the way closed-loop success does.
+    the way closed-loop success does. The per-camera values stay in the results file because the run
+    folders under ``repro/`` do not travel with the repository.
     """
     import csv
 
-    value = None
+    values: dict[str, float] = {}
     for log in sorted(run_dir.rglob("metrics.csv")):
         with open(log, newline="") as f:
             for rec in csv.DictReader(f):
-                if rec.get("val/action_l1"):
-                    value = round(float(rec["val/action_l1"]), 5)
-    return value
+                for k, v in rec.items():
+                    if v and (k == "val/action_l1" or k.startswith("val/action_l1/")):
+                        values[k.removeprefix("val/action_l1").lstrip("/")] = round(float(v), 5)
+    return values
+
+
+def final_val_l1(run_dir: Path) -> float | None:
+    """The last epoch's ``val/action_l1`` of a run's CSV log (see ``final_val_l1s``)."""
+    return final_val_l1s(run_dir).get("")
+
+
+def val_l1_fields(run_dir: Path) -> dict:
+    """A row's chunk-L1 fields: ``val_action_l1``, and ``val_action_l1_per_view`` where logged."""
+    values = final_val_l1s(run_dir)
+    per_view = {k: v for k, v in values.items() if k}
+    return {"val_action_l1": values.get(""), **({"val_action_l1_per_view": per_view} if per_view else {})}
 
 
 def run_row(
@@ -746,7 +762,7 @@ def run_row(
         "steps": steps,
         "epochs": epochs,
         **({"budget_s": s["budget"]["wall_clock_s"]} if s.get("budget") else {}),
-        "val_action_l1": final_val_l1(run_dir),
+        **val_l1_fields(run_dir),
         "threads": threads,
         "eval_seeds": [ev["seed"], ev["seed"] + ev["episodes"] - 1],
         **({"view_evals": {v: summary(r) for v, r in reports.items()}} if row.evals else {}),
@@ -819,9 +835,17 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
     results.pop("settings", None)  # the file-wide digest: rows now carry their own (row_settings)
     # rows this call changes: the migrated and filled-in ones now, then the ones it runs
     mine = set(results["rows"]) if migrated else set()
-    for key, r in results["rows"].items():  # rows finished before the column existed
-        if "val_action_l1" not in r and (v := final_val_l1(work / "runs" / key)) is not None:
-            r["val_action_l1"] = v
+    for key, r in results["rows"].items():  # rows finished before these columns existed
+        several = r["views"] == "select" or len(r["views"]) > 1  # logs a chunk L1 per camera
+        if "val_action_l1" in r and ("val_action_l1_per_view" in r or not several):
+            continue
+        run_dir = home_of(work, s) / "runs" / key
+        ckpts = sorted(run_dir.rglob("last.ckpt"))
+        if len(ckpts) != 1 or steps_of(ckpts[0]) != r.get("steps"):  # not this row's run (or none)
+            continue
+        got = val_l1_fields(run_dir)
+        if got["val_action_l1"] is not None and any(r.get(k) != v for k, v in got.items()):
+            r.update(got)
             mine.add(key)
 
     # Under a wall-clock budget: each row's equal-epoch reference and the epochs it gives the row.

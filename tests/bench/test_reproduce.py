@@ -69,6 +69,9 @@ def test_rows_train_evaluate_resume_and_report(toy):
         assert r["train_wall_s"] > 0 and r["eval_wall_s"] > 0 and r["command"].startswith("python cli.py fit")
         assert r["val_action_l1"] > 0  # the last validation chunk L1, read from the row's CSV log
         assert (toy / "work" / "pick_up_cup" / "eval" / key / "eval.json").exists()
+    # MAE-Select can see either camera: its chunk L1 on each is kept, since repro/ does not travel.
+    assert set(rows["mae_select"]["val_action_l1_per_view"]) == {"front", "wrist"}
+    assert "val_action_l1_per_view" not in rows["dp_front"]
     assert rows["dp_front"]["views"] == ["front"] and "views=[front]" in rows["dp_front"]["command"]
     assert '"spatial": "softmax"' in rows["dp_front"]["command"]  # the size's ResNet for diffusion rows
     for key in rows:  # and its decoder settings, for every diffusion row
@@ -102,10 +105,11 @@ def test_rows_train_evaluate_resume_and_report(toy):
     # Resume: finished rows with the same settings are not run again.
     again = run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")
     assert again["rows"] == rows
-    # A row stored before the val L1 column existed gets it from its CSV log, without retraining.
+    # A row stored before the val L1 columns existed gets them from its CSV log, without retraining.
     path = toy / "results" / "repro_pick_up_cup.json"
     stored = json.loads(path.read_text())
     del stored["rows"]["dp_front"]["val_action_l1"]
+    del stored["rows"]["mae_select"]["val_action_l1_per_view"]
     path.write_text(json.dumps(stored))
     assert run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")["rows"] == rows
     # Rows stored under either older digest are given the current one, not run again.
