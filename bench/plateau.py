@@ -31,6 +31,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 RESULTS = ROOT / "bench" / "results"
 
+from reproduce import home_of  # noqa: E402  (bench/ is this script's folder)
+
 from maeselect.eval.report import write_json  # noqa: E402
 
 
@@ -126,8 +128,7 @@ def main(argv: list[str] | None = None) -> int:
         if not res.exists():
             raise SystemExit(f"{res}: no results of task {task!r}; run bench/reproduce.py --task {task}")
         d = json.loads(res.read_text())
-        # a size with a folder of its own (bench/repro_cpu_16ep.yaml's ``subdir``) ran its rows there
-        home = work / task / d["size"]["subdir"] if d.get("size", {}).get("subdir") else work / task
+        home = home_of(work / task, d.get("size", {}))  # a size's ``subdir`` holds its own runs
         for key, row in sorted(d["rows"].items()):
             got = row_report(task, key, home / "runs" / key, row, a.within, a.minutes, a.metric)
             if got is not None:

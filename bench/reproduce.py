@@ -682,11 +682,6 @@ def final_val_l1s(run_dir: Path) -> dict[str, float]:
     return values
 
 
-def final_val_l1(run_dir: Path) -> float | None:
-    """The last epoch's ``val/action_l1`` of a run's CSV log (see ``final_val_l1s``)."""
-    return final_val_l1s(run_dir).get("")
-
-
 def val_l1_fields(run_dir: Path) -> dict:
     """A row's chunk-L1 fields: ``val_action_l1``, and ``val_action_l1_per_view`` where logged."""
     values = final_val_l1s(run_dir)
@@ -836,15 +831,14 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
     # rows this call changes: the migrated and filled-in ones now, then the ones it runs
     mine = set(results["rows"]) if migrated else set()
     for key, r in results["rows"].items():  # rows finished before these columns existed
-        several = r["views"] == "select" or len(r["views"]) > 1  # logs a chunk L1 per camera
-        if "val_action_l1" in r and ("val_action_l1_per_view" in r or not several):
+        if "val_action_l1" in r and "val_action_l1_per_view" in r:
             continue
         run_dir = home_of(work, s) / "runs" / key
-        ckpts = sorted(run_dir.rglob("last.ckpt"))
-        if len(ckpts) != 1 or steps_of(ckpts[0]) != r.get("steps"):  # not this row's run (or none)
-            continue
         got = val_l1_fields(run_dir)
-        if got["val_action_l1"] is not None and any(r.get(k) != v for k, v in got.items()):
+        if got["val_action_l1"] is None or all(r.get(k) == v for k, v in got.items()):
+            continue  # no log, or nothing new in it: no checkpoint to open
+        ckpts = sorted(run_dir.rglob("last.ckpt"))
+        if len(ckpts) == 1 and steps_of(ckpts[0]) == r.get("steps"):  # this row's own run
             r.update(got)
             mine.add(key)
 
