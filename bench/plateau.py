@@ -13,7 +13,7 @@ says which metric it used. ``--metric action_l1`` judges ``val/action_l1`` inste
 chunk's error against the demonstration, which does not carry the diffusion loss's random noise
 levels and draws (at the CPU size those dominate ``val/loss``'s epoch-to-epoch changes).
 
-    .venv/bin/python bench/plateau.py                 # every task under repro/
+    .venv/bin/python bench/plateau.py                 # every task of bench/results
     .venv/bin/python bench/plateau.py --tasks box_in_bin --within 0.05 --minutes 60
     .venv/bin/python bench/plateau.py --metric action_l1  # writes plateau_action_l1.json
 """
@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 RESULTS = ROOT / "bench" / "results"
 
-from reproduce import home_of  # noqa: E402  (bench/ is this script's folder)
+from reproduce import home_of, work_of  # noqa: E402  (bench/ is this script's folder)
 
 from maeselect.eval.report import write_json  # noqa: E402
 
@@ -106,7 +106,9 @@ def row_report(
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--work", default=str(ROOT / "repro"), help="bench/reproduce.py's work folder")
-    ap.add_argument("--tasks", default=None, help="comma-separated (default: every task under --work)")
+    ap.add_argument(
+        "--tasks", default=None, help="comma-separated (default: every task with a results file in --results)"
+    )
     ap.add_argument("--within", type=float, default=0.05, help="plateau: three epochs within this (0.05)")
     ap.add_argument("--minutes", type=float, default=60.0, help="the target's minutes (60)")
     ap.add_argument("--results", default=str(RESULTS), help="folder of repro_<task>.json (bench/results)")
@@ -121,14 +123,18 @@ def main(argv: list[str] | None = None) -> int:
     )
     a = ap.parse_args(argv)
     work = Path(a.work)
-    tasks = a.tasks.split(",") if a.tasks else sorted(p.name for p in work.iterdir() if (p / "runs").is_dir())
+    # Unasked: every task of this results folder, its runs found where its size put them (a size's
+    # own camera pair ran in repro/<task>_<cam>_<cam>, not a task of its own).
+    found = [p.name[len("repro_") : -len(".json")] for p in Path(a.results).glob("repro_*.json")]
+    tasks = a.tasks.split(",") if a.tasks else sorted(found)
     report = []
     for task in tasks:
         res = Path(a.results) / f"repro_{task}.json"
         if not res.exists():
             raise SystemExit(f"{res}: no results of task {task!r}; run bench/reproduce.py --task {task}")
         d = json.loads(res.read_text())
-        home = home_of(work / task, d.get("size", {}))  # a size's ``subdir`` holds its own runs
+        s = d.get("size", {})
+        home = home_of(work_of(work, task, s), s)  # a size's ``subdir`` (and ``cameras``) hold its own runs
         for key, row in sorted(d["rows"].items()):
             got = row_report(task, key, home / "runs" / key, row, a.within, a.minutes, a.metric)
             if got is not None:

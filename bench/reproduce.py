@@ -51,6 +51,14 @@ shared). BENCHMARKS.md shows every budget folder under the report's results fold
 
     .venv/bin/python bench/reproduce.py --task box_in_bin_disturbance --tables table1,selection \
         --size bench/repro_cpu_wallclock.yaml --results bench/results/wallclock
+
+**Another camera pair.** A size file's ``cameras: [top, wrist]`` runs every row on those cameras
+instead of the task's Table 1 pair: its own demonstrations and MV-MAE in ``repro/<task>_top_wrist``,
+its rows' settings digests include the cameras, and a results file holding another pair's rows is
+refused (give the pair its own ``--results`` folder):
+
+    .venv/bin/python bench/reproduce.py --task box_in_cabinet --tables table1,selection \
+        --size bench/repro_cpu_16ep_top_wrist.yaml --results bench/results/top_wrist
 """
 
 from __future__ import annotations
@@ -133,8 +141,9 @@ def fixed_rows(table: str, method: str, label: str, cameras: list[str], args=())
     return rows
 
 
-def plan(task: str, tables: list[str]) -> Plan:
-    cams = task_cameras(task)
+def plan(task: str, tables: list[str], cameras: list[str] | None = None) -> Plan:
+    """The rows of ``tables`` for ``task``, on its Table 1 cameras or on ``cameras``."""
+    cams = list(cameras) if cameras else task_cameras(task)
     p = Plan(task, cams)
     act = ("--config", "configs/decoders/act.yaml")
     for table in tables:
@@ -369,6 +378,8 @@ def row_settings(method: str, views, s: dict, args=(), epochs: int | None = None
     keeps the ACT rows. Under a wall-clock ``budget`` the row's own ``epochs`` count too.
     """
     parts = {k: s.get(k) for k in ("policy", "eval", "episodes")}
+    if s.get("cameras"):  # only then: the rows of the task's own pair keep their digests
+        parts["cameras"] = s["cameras"]
     if s.get("budget"):
         parts["budget"], parts["epochs"] = s["budget"], epochs
     decoder = decoder_of(method, args)
@@ -465,6 +476,34 @@ def budget_epochs(per_epoch: float, s: dict) -> int:
     return max(1, round(float(s["budget"]["wall_clock_s"]) / per_epoch))
 
 
+def size_cameras(task: str, s: dict) -> list[str] | None:
+    """The size file's ``cameras`` (another pair than the task's Table 1 cameras), checked; or None."""
+    cams = s.get("cameras")
+    if cams is None:
+        return None
+    from maeselect.sim.registry import task_class
+
+    valid = list(task_class(task).cameras)
+    if not isinstance(cams, list) or len(cams) < 2 or len(set(cams)) != len(cams) or set(cams) - set(valid):
+        raise SystemExit(
+            f"reproduce: {SIZE_FILE}: cameras {cams!r} must be two or more distinct cameras of "
+            f"{task!r}: {', '.join(valid)}"
+        )
+    return [str(c) for c in cams]
+
+
+def work_of(work_root: Path, task: str, s: dict) -> Path:
+    """A task's folder of data, MV-MAE and runs: ``<root>/<task>``, or ``<root>/<task>_<cam>_<cam>``
+    for a size with its own ``cameras`` (their demonstrations and MV-MAE are not the task's)."""
+    cams = s.get("cameras")
+    return work_root / (f"{task}_{'_'.join(cams)}" if cams else task)
+
+
+def camera_args(s: dict) -> list[str]:
+    """The data option that gives a fit a size's own ``cameras`` (none for the task's own pair)."""
+    return [f"--data.init_args.cameras=[{','.join(s['cameras'])}]"] if s.get("cameras") else []
+
+
 def home_of(work: Path, s: dict) -> Path:
     """Where a size's runs, evaluations and logs go: ``work`` or its ``subdir``."""
     return work / s["subdir"] if s.get("subdir") else work
@@ -545,6 +584,7 @@ def collect(task: str, work: Path, s: dict, threads: int) -> dict:
             "--workers",
             str(s["jobs"]),
             "--no-progress",
+            *(["--cameras", ",".join(s["cameras"])] if s.get("cameras") else []),
         ],
         work / "logs" / "collect.txt",
         work,
@@ -579,6 +619,7 @@ def pretrain(task: str, work: Path, s: dict, threads: int) -> dict:
             str(overlay),
             f"--data.init_args.data_dir={work / 'data'}",
             f"--data.init_args.episodes={s['episodes']}",
+            *camera_args(s),
             *csv_logger(logs),
         ],
         work / "logs" / "mae.txt",
@@ -636,6 +677,7 @@ def fit_args(
         str(overlay),
         f"--data.init_args.data_dir={work / 'data'}",
         f"--data.init_args.episodes={s['episodes']}",
+        *camera_args(s),
         *csv_logger(home_of(work, s) / "runs" / row.key),
     ]
     if epochs is not None:
@@ -809,15 +851,20 @@ def save_results(path: Path, results: dict, mine: set[str]) -> None:
 
 def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | None, fresh: bool) -> Path:
     s = size(task)
-    p = plan(task, tables)
+    p = plan(task, tables, size_cameras(task, s))
     rows = [r for r in p.rows if not only or r.key in only]
     if only and len(rows) != len(only):
         unknown = sorted(set(only) - {r.key for r in p.rows})
         raise SystemExit(f"reproduce: unknown --rows {unknown}; rows of {tables}: {[r.key for r in p.rows]}")
-    work = work_root / task
+    work = work_of(work_root, task, s)
     work.mkdir(parents=True, exist_ok=True)
     path = RESULTS / f"repro_{task}.json"
     results = json.loads(path.read_text()) if path.exists() and not fresh else {}
+    if results.get("cameras") not in (None, p.cameras):  # one table, one pair of cameras
+        raise SystemExit(
+            f"reproduce: {path} holds rows on cameras {results['cameras']}, this size file's are "
+            f"{p.cameras}; give their rows a results folder of their own (--results)"
+        )
     migrated = give_rows_own_settings(results)
     results.update(
         task=task,

@@ -91,6 +91,24 @@ def test_a_size_with_its_own_folder_is_judged_on_the_runs_there(tmp_path):
     assert row["epochs"] == 5 and row["plateaued"] and row["plateau_epoch"] == 4
 
 
+def test_a_size_with_its_own_cameras_is_judged_on_that_pairs_runs(tmp_path):
+    """A size with ``cameras`` (bench/repro_cpu_16ep_top_wrist.yaml) ran in repro/<task>_<cams>/;
+    unasked, that folder is not taken for a task of its own."""
+    work, results = tmp_path / "repro", tmp_path / "top_wrist"
+    _metrics(work / "toy" / "epochs16" / "runs" / "dp_wrist" / "version_0" / "metrics.csv",
+             [{"val/loss": v} for v in (0.5, 0.2, 0.1)])  # the task's own pair: another run
+    _metrics(work / "toy_top_wrist" / "epochs16" / "runs" / "dp_wrist" / "version_0" / "metrics.csv",
+             [{"val/loss": v} for v in (0.5, 0.2, 0.1, 0.1, 0.101)])
+    results.mkdir()
+    (results / "repro_toy.json").write_text(json.dumps({
+        "size": {"subdir": "epochs16", "cameras": ["top", "wrist"]},
+        "rows": {"dp_wrist": {"train_wall_s": 500.0, "epochs": 5}}}))
+    assert plateau.main(["--work", str(work), "--results", str(results)]) == 0
+    rows = json.loads((results / "plateau.json").read_text())["rows"]
+    assert [r["task"] for r in rows] == ["toy"]
+    assert rows[0]["epochs"] == 5 and rows[0]["plateaued"] and rows[0]["plateau_epoch"] == 4
+
+
 def test_perf_copies_the_plateau_target_from_plateau_json(tmp_path):
     """bench/perf.py --copy-only puts plateau.py's verdict into perf.json beside the speed targets,
     and the README's table prints it with the epoch counted from 1; a missing --out is refused."""

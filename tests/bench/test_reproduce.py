@@ -367,3 +367,27 @@ def test_equal_wall_clock_budget_reuses_trains_and_reports(toy):
     other_file.write_text(json.dumps(other))
     with pytest.raises(SystemExit, match=r"time_from 'phone_on_base'.*'dp_front'.*steps an epoch"):
         call("dp_front")
+
+
+def test_another_camera_pair_has_its_own_demonstrations_rows_and_results(toy):
+    """A size file's ``cameras`` trains every row on that pair, from demonstrations recorded with
+    it, in a folder of its own; a results file of another pair is not mixed with it."""
+    reproduce.SIZE_FILE.write_text(yaml.safe_dump(TOY | {"cameras": ["top", "wrist"]}))
+    assert reproduce.main(["--task", "box_in_bin", "--rows", "dp_wrist", "--work", str(toy / "work"),
+                           "--benchmarks", str(toy / "B.md")]) == 0
+    stored = json.loads((toy / "results" / "repro_box_in_bin.json").read_text())
+    assert stored["cameras"] == ["top", "wrist"]
+    row = stored["rows"]["dp_wrist"]
+    assert row["views"] == ["wrist"] and row["n_episodes"] == 2
+    assert "--data.init_args.cameras=[top,wrist]" in row["command"]
+    meta = json.loads((toy / "work" / "box_in_bin_top_wrist" / "data" / "meta.json").read_text())
+    assert meta["cameras"] == ["top", "wrist"]
+    assert not (toy / "work" / "box_in_bin").exists()  # the task's own pair's folder is untouched
+    assert row["settings"] != reproduce.row_settings("dp", ("wrist",), TOY)
+    # The task's own pair (top, left) may not write into this pair's table.
+    reproduce.SIZE_FILE.write_text(yaml.safe_dump(TOY))
+    with pytest.raises(SystemExit, match=r"holds rows on cameras \['top', 'wrist'\].*--results"):
+        reproduce.main(["--task", "box_in_bin", "--rows", "dp_top", "--work", str(toy / "work")])
+    reproduce.SIZE_FILE.write_text(yaml.safe_dump(TOY | {"cameras": ["top", "side"]}))
+    with pytest.raises(SystemExit, match="cameras .*'side'.* of 'box_in_bin': top, left, wrist"):
+        reproduce.main(["--task", "box_in_bin", "--rows", "dp_top", "--work", str(toy / "work")])
