@@ -95,7 +95,7 @@ def measure(task_id: str, cameras: list[str] | None, episodes: int, size: int, m
         raise SystemExit(f"--bodies: no default for {task_id!r}; give the object's and the goal's body names")
     seg = Segmenter(task, bodies, size)
     phases = ["start", *task.reward_stages]
-    # counts[phase][camera]: (steps, steps with each body visible (B,), summed pixels (B,))
+    # per phase: its steps; per phase and camera: steps with each body visible, and its summed pixels (B,)
     steps = {p: 0 for p in phases}
     seen = {p: {c: np.zeros(len(bodies)) for c in cameras} for p in phases}
     area = {p: {c: np.zeros(len(bodies)) for c in cameras} for p in phases}
