@@ -46,3 +46,7 @@ per_task:
   # first row ran.
   box_in_bin:
     policy: {model: {init_args: {state_dropout: 0.5}}}
+  # box_in_bin_screen (not the paper's; a camera switch has room there) takes box_in_bin's setting,
+  # fixed before its first row.
+  box_in_bin_screen:
+    policy: {model: {init_args: {state_dropout: 0.5}}}

@@ -31,6 +31,8 @@ TASKS: dict[str, dict] = {
     "box_in_bin_disturbance": dict(
         cameras=["top", "left"], chunk=100, epochs=1000
     ),
+    # Not the paper's: box_in_bin with the bin hidden from `left` (maeselect/sim/box_tasks.py).
+    "box_in_bin_screen": dict(cameras=["top", "left"], chunk=100, epochs=1000),
     # RLBench tasks (MuJoCo stand-ins, maeselect/sim/rlbench_tasks.py): T = 20, 600 epochs.
     "phone_on_base": dict(cameras=["front", "wrist"], chunk=20, epochs=600),
     "pick_up_cup": dict(cameras=["front", "wrist"], chunk=20, epochs=600),

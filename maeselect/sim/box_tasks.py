@@ -156,6 +156,10 @@ class BoxTask(Task):
         """Waypoints after the box is grasped at step ``t``: lift, carry in, release, back off."""
         raise NotImplementedError
 
+    def _static_geoms(self) -> list[str]:
+        """MJCF geoms fixed in the world frame (screens, shelves); none by default."""
+        return []
+
     # -- scene ------------------------------------------------------------------------------------
     def _scene_xml(self) -> str:
         top = arm_lib.lookat_xyaxes(TOP_CAMERA, (TOP_CAMERA[0], TOP_CAMERA[1], 0.0), up=(1, 0, 0))
@@ -172,7 +176,7 @@ class BoxTask(Task):
         objects = (
             f'<body name="container" mocap="true" pos="0.4 -0.15 0">\n      {container_xml}\n    </body>'
             + "\n    "
-            + "\n    ".join(cubes)
+            + "\n    ".join(cubes + self._static_geoms())
         )
         return arm_lib.tabletop_scene(self.task_id, cameras, objects)
 
@@ -423,3 +427,33 @@ class BoxInBinDisturbanceTask(BoxInBinTask):
 
     task_id = "box_in_bin_disturbance"
     num_distractors = 2
+
+
+class BoxInBinScreenTask(BoxInBinTask):
+    """Put Box In Bin behind a screen: the bin task where ``left`` cannot see the bin.
+
+    Not one of the paper's tasks. It is built so that choosing the camera has room to pay (issue 18,
+    Part 2.4): on the paper's pairs the camera a fixed policy takes sees the box and the bin in
+    93-100% of every phase (``bench/view_visibility.py``), so a selector has nothing to add there.
+    Here a screen stands between the ``left`` camera and the bin: ``left`` still sees the box, the
+    reach and the grasp, but not where the bin is; ``top`` sees both, and is the camera that
+    policies reach with less often on the bin tasks. A policy that looks from ``left`` until the
+    grasp and from ``top`` for the carry sees what each move needs; either camera alone does not.
+
+    Screen: a wall 1 cm thick and ``screen_h`` high at y = ``screen_y``, from x = 0.12 to 0.60 m
+    (it ends before the arm's base, so the links pass beside it); the expert carries the box above
+    it. Bin: inner ``inner`` m square, drawn from a wider region than ``box_in_bin``'s, so that a
+    policy blind to the bin misses it in most episodes.
+    """
+
+    task_id = "box_in_bin_screen"
+    container_region = ((0.24, 0.46), (-0.26, -0.12))
+    inner = 0.11
+    container_half_outer = (inner / 2 + WALL, inner / 2 + WALL)
+    screen_y, screen_h, screen_x = -0.035, 0.09, (0.12, 0.60)
+    carry_z = 0.15
+    screen_rgba = "0.55 0.5 0.45 1"
+
+    def _static_geoms(self) -> list[str]:
+        (x0, x1), y, h = self.screen_x, self.screen_y, self.screen_h
+        return [_box_geom("screen", ((x0 + x1) / 2, y, h / 2), ((x1 - x0) / 2, WALL / 2, h / 2), self.screen_rgba)]

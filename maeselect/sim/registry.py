@@ -12,6 +12,8 @@ TASKS: dict[str, str] = {
     "box_in_cabinet": "maeselect.sim.box_tasks:BoxInCabinetTask",
     "box_in_bin": "maeselect.sim.box_tasks:BoxInBinTask",
     "box_in_bin_disturbance": "maeselect.sim.box_tasks:BoxInBinDisturbanceTask",
+    # Not the paper's: a screen hides the bin from `left`, so a camera switch has room (issue 18).
+    "box_in_bin_screen": "maeselect.sim.box_tasks:BoxInBinScreenTask",
     # The paper's RLBench tasks as MuJoCo stand-ins (maeselect/sim/rlbench_tasks.py).
     "phone_on_base": "maeselect.sim.phone_on_base:PhoneOnBaseTask",
     "pick_up_cup": "maeselect.sim.pick_up_cup:PickUpCupTask",

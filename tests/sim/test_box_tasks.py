@@ -12,7 +12,7 @@ from maeselect.sim import box_tasks
 from maeselect.sim.base import TaskError
 from maeselect.sim.registry import make
 
-TASK_IDS = ["box_in_cabinet", "box_in_bin", "box_in_bin_disturbance"]
+TASK_IDS = ["box_in_cabinet", "box_in_bin", "box_in_bin_disturbance", "box_in_bin_screen"]
 
 
 @pytest.fixture(scope="module", params=TASK_IDS)
@@ -241,6 +241,41 @@ def test_top_camera_cannot_see_box_in_cabinet_left_can(cabinet):
     assert on_table_top > 0.002
     assert inside_top < 0.05 * on_table_top
     assert inside_left > 0.001
+
+
+def _body_pixels(task, camera: str, body: str, size: int = 96) -> int:
+    """Pixels of ``body``'s geoms in ``camera``'s segmentation render (what it occludes is not counted)."""
+    m = task.model
+    r = mujoco.Renderer(m, height=size, width=size)
+    try:
+        r.enable_segmentation_rendering()
+        r.update_scene(task.data, camera=task.cameras[camera])
+        seg = r.render()
+    finally:
+        r.close()
+    geoms = np.flatnonzero(m.geom_bodyid == m.body(body).id)
+    return int(np.isin(seg[..., 0][seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)], geoms).sum())
+
+
+def test_screen_hides_the_bin_from_left_not_from_top():
+    """The point of box_in_bin_screen: `left` sees the box and never the bin, `top` sees both. The
+    same layouts without the screen (box_in_bin's scene) show `left` the bin."""
+    screen, plain = make("box_in_bin_screen"), make("box_in_bin")
+    try:
+        for seed in range(4):
+            layout = screen.sample_layout(np.random.default_rng(seed))
+            for t in (screen, plain):
+                t.reset(seed)
+                t.data.mocap_pos[t._container_mocap] = [*layout.container_xy, 0.0]
+                t.data.mocap_quat[t._container_mocap] = box_tasks._yaw_quat(layout.container_yaw)
+                mujoco.mj_forward(t.model, t.data)
+            assert _body_pixels(screen, "left", "container") == 0
+            assert _body_pixels(plain, "left", "container") > 20
+            assert _body_pixels(screen, "top", "container") > 20
+            assert _body_pixels(screen, "left", "box") > 10
+    finally:
+        screen.close()
+        plain.close()
 
 
 def test_a_script_that_never_closes_its_task_exits_without_gl_errors(tmp_path):
