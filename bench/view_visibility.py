@@ -164,7 +164,7 @@ def plot(results: dict, path: Path) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--tasks", default="box_in_bin,box_in_bin_disturbance,box_in_cabinet,box_in_bin_screen,phone_on_base")
+    ap.add_argument("--tasks", default=",".join(BODIES))
     ap.add_argument("--cameras", help="comma-separated (default: every camera of each task)")
     ap.add_argument("--bodies", help="object,goal body names (default: known per task)")
     ap.add_argument("--episodes", type=int, default=10, help="held-out expert episodes per task (10)")

@@ -456,4 +456,5 @@ class BoxInBinScreenTask(BoxInBinTask):
 
     def _static_geoms(self) -> list[str]:
         (x0, x1), y, h = self.screen_x, self.screen_y, self.screen_h
-        return [_box_geom("screen", ((x0 + x1) / 2, y, h / 2), ((x1 - x0) / 2, WALL / 2, h / 2), self.screen_rgba)]
+        half = ((x1 - x0) / 2, WALL / 2, h / 2)
+        return [_box_geom("screen", ((x0 + x1) / 2, y, h / 2), half, self.screen_rgba)]
