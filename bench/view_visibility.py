@@ -46,42 +46,6 @@ BODIES = {
 """The (object, goal) bodies of each task this script knows; ``--bodies`` names them for others."""
 
 
-class Segmenter:
-    """Counts, per camera, the pixels of the geoms of chosen bodies, from MuJoCo's segmentation.
-
-    Args:
-        task: a built :class:`~maeselect.sim.base.Task`.
-        bodies: the body names to count, each with all the geoms attached to it.
-        size: the square frame size rendered.
-    """
-
-    def __init__(self, task, bodies: tuple[str, ...], size: int):
-        import mujoco
-
-        m = task.model
-        names = [m.body(i).name for i in range(m.nbody)]
-        bad = [b for b in bodies if b not in names]
-        if bad:
-            raise SystemExit(f"--bodies: {bad} not in the scene of {task.task_id!r}; its bodies: {names}")
-        self.task, self.size = task, size
-        self._geoms = [np.flatnonzero(m.geom_bodyid == names.index(b)) for b in bodies]
-        m.vis.global_.offwidth = max(m.vis.global_.offwidth, size)
-        m.vis.global_.offheight = max(m.vis.global_.offheight, size)
-        self._r = mujoco.Renderer(m, height=size, width=size)
-        self._r.enable_segmentation_rendering()
-        self._geom_type = int(mujoco.mjtObj.mjOBJ_GEOM)
-
-    def pixels(self, camera: str) -> list[int]:
-        """Visible pixels of each body in ``camera`` (a public camera name) now."""
-        self._r.update_scene(self.task.data, camera=self.task.cameras[camera])
-        seg = self._r.render()
-        ids = seg[..., 0][seg[..., 1] == self._geom_type]
-        return [int(np.isin(ids, g).sum()) for g in self._geoms]
-
-    def close(self) -> None:
-        self._r.close()
-
-
 def measure(task_id: str, cameras: list[str] | None, episodes: int, size: int, min_pixels: int,
             bodies: tuple[str, ...] | None) -> dict:
     """Per phase and camera, how often and how much the object and the goal are visible."""
@@ -94,7 +58,11 @@ def measure(task_id: str, cameras: list[str] | None, episodes: int, size: int, m
     bodies = bodies or BODIES.get(task_id)
     if bodies is None:
         raise SystemExit(f"--bodies: no default for {task_id!r}; give the object's and the goal's body names")
-    seg = Segmenter(task, bodies, size)
+    names = [task.model.body(i).name for i in range(task.model.nbody)]
+    bad = [b for b in bodies if b not in names]
+    if bad:
+        task.close()
+        raise SystemExit(f"--bodies: {bad} not in the scene of {task.task_id!r}; its bodies: {names}")
     phases = ["start", *task.reward_stages]
     # per phase: its steps; per phase and camera: steps with each body visible, and its summed pixels (B,)
     steps = {p: 0 for p in phases}
@@ -110,11 +78,10 @@ def measure(task_id: str, cameras: list[str] | None, episodes: int, size: int, m
                 phase = phases[min(int(task.reward()), len(phases) - 1)]
                 steps[phase] += 1
                 for c in cameras:
-                    px = np.asarray(seg.pixels(c), dtype=np.float64)
+                    px = np.asarray(task.body_pixels(c, bodies, size), dtype=np.float64)
                     seen[phase][c] += px >= min_pixels
                     area[phase][c] += px
     finally:
-        seg.close()
         task.close()
     frame = float(size * size)
     table = {}

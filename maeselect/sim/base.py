@@ -14,6 +14,7 @@ import abc
 import atexit
 import os
 import weakref
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import maeselect  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
@@ -69,8 +70,8 @@ class Renderer:
         """Number of camera frames rendered since construction (evaluation counts these)."""
         self._closes_at_exit = False
 
-    def _renderer(self, height: int, width: int) -> mujoco.Renderer:
-        key = (height, width)
+    def _renderer(self, height: int, width: int, segmentation: bool = False) -> mujoco.Renderer:
+        key = (height, width, segmentation)
         if key not in self._renderers:
             # The offscreen buffer must hold the largest frame; grow it before making the context.
             self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
@@ -79,6 +80,8 @@ class Renderer:
             r = mujoco.Renderer(self.model, height=height, width=width)
             for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION):
                 r.scene.flags[flag] = False
+            if segmentation:
+                r.enable_segmentation_rendering()
             self._renderers[key] = r
             if not self._closes_at_exit:
                 # mujoco terminates the EGL display in an atexit handler registered with the first
@@ -110,6 +113,25 @@ class Renderer:
             r.scene.flags[flag] = False
         self.renders += 1
         return r.render().copy()
+
+    def segment(self, data: mujoco.MjData, camera: str, height: int, width: int | None = None) -> np.ndarray:
+        """The geom seen at each pixel of ``camera`` (a scene camera name): (height, width) int32 geom
+        ids, -1 where no geom shows (sky, or a site or decoration).
+
+        See-through geoms (alpha below 0.5, e.g. a glass panel) are left out: segmentation would
+        draw them opaque, and they hide nothing in the colour frames a policy sees."""
+        width = height if width is None else width
+        r = self._renderer(height, width, segmentation=True)
+        rgba = self.model.geom_rgba
+        glass = np.flatnonzero(rgba[:, 3] < 0.5)
+        alpha = rgba[glass, 3].copy()
+        rgba[glass, 3] = 0.0  # MuJoCo adds no fully transparent geom to the scene
+        try:
+            r.update_scene(data, camera=self._camera(camera))
+        finally:
+            rgba[glass, 3] = alpha
+        seg = r.render()
+        return np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1).astype(np.int32)
 
     def close(self) -> None:
         for r in self._renderers.values():
@@ -194,6 +216,18 @@ class Task(abc.ABC):
         """Render public camera ``camera`` as a (size, width or size, 3) uint8 array."""
         self.check_cameras([camera])
         return self.renderer.render(self.data, self.cameras[camera], size, width)
+
+    def body_pixels(self, camera: str, bodies: Sequence[str], size: int) -> list[int]:
+        """Visible pixels of each of ``bodies`` (all geoms attached to each) in public camera
+        ``camera`` now, from a (size, size) segmentation render: what occludes a body hides it."""
+        self.check_cameras([camera])
+        m = self.model
+        names = [m.body(i).name for i in range(m.nbody)]
+        bad = [b for b in bodies if b not in names]
+        if bad:
+            raise TaskError(f"{self.task_id}: no body {bad} in the scene; its bodies: {names}")
+        ids = self.renderer.segment(self.data, self.cameras[camera], size)
+        return [int(np.isin(ids, np.flatnonzero(m.geom_bodyid == m.body(b).id)).sum()) for b in bodies]
 
     def observe(self, cameras=(), size: int = 96) -> dict:
         """Observation of the current state with frames of ``cameras`` only."""

@@ -243,20 +243,6 @@ def test_top_camera_cannot_see_box_in_cabinet_left_can(cabinet):
     assert inside_left > 0.001
 
 
-def _body_pixels(task, camera: str, body: str, size: int = 96) -> int:
-    """Pixels of ``body``'s geoms in ``camera``'s segmentation render (what it occludes is not counted)."""
-    m = task.model
-    r = mujoco.Renderer(m, height=size, width=size)
-    try:
-        r.enable_segmentation_rendering()
-        r.update_scene(task.data, camera=task.cameras[camera])
-        seg = r.render()
-    finally:
-        r.close()
-    geoms = np.flatnonzero(m.geom_bodyid == m.body(body).id)
-    return int(np.isin(seg[..., 0][seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)], geoms).sum())
-
-
 def test_screen_hides_the_bin_from_left_not_from_top():
     """The point of box_in_bin_screen: `left` sees the box and never the bin, `top` sees both. The
     same layouts without the screen (box_in_bin's scene) show `left` the bin."""
@@ -269,13 +255,32 @@ def test_screen_hides_the_bin_from_left_not_from_top():
                 t.data.mocap_pos[t._container_mocap] = [*layout.container_xy, 0.0]
                 t.data.mocap_quat[t._container_mocap] = box_tasks._yaw_quat(layout.container_yaw)
                 mujoco.mj_forward(t.model, t.data)
-            assert _body_pixels(screen, "left", "container") == 0
-            assert _body_pixels(plain, "left", "container") > 20
-            assert _body_pixels(screen, "top", "container") > 20
-            assert _body_pixels(screen, "left", "box") > 10
+            assert screen.body_pixels("left", ["container"], 96) == [0]
+            assert plain.body_pixels("left", ["container"], 96)[0] > 20
+            assert screen.body_pixels("top", ["container"], 96)[0] > 20
+            assert screen.body_pixels("left", ["box"], 96)[0] > 10
     finally:
         screen.close()
         plain.close()
+
+
+def test_body_pixels_sees_only_the_unoccluded_body_and_names_bad_bodies(cabinet):
+    """Inside the roofed cabinet the box shows from `left`, through the glass side, as in its
+    colour frames, and not from `top`, under the roof; an unknown body is an error naming the
+    scene's bodies. (MuJoCo's segmentation alone draws the glass opaque.)"""
+    t = cabinet
+    t.reset(0)
+    on_table = t.body_pixels("top", ["box", "container"], 64)
+    assert on_table[0] > 0 and on_table[1] > on_table[0]
+    c = t.data.mocap_pos[t._container_mocap].copy()
+    t.set_box_pose(np.array([c[0], c[1], box_tasks.BOX_HALF]), yaw=float(np.arctan2(c[1], c[0])))
+    mujoco.mj_forward(t.model, t.data)
+    assert t.body_pixels("top", ["box"], 64) == [0]
+    assert t.body_pixels("left", ["box"], 64)[0] > 0
+    assert 0 < t.model.geom("cabinet_glass").rgba[3] < 0.5  # restored after the render
+    assert t.render("top", 32).shape == (32, 32, 3)  # the colour renderer of that size still works
+    with pytest.raises(TaskError, match="no body \\['bin'\\].*'container'"):
+        t.body_pixels("top", ["bin"], 64)
 
 
 def test_a_script_that_never_closes_its_task_exits_without_gl_errors(tmp_path):
