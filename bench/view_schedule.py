@@ -10,6 +10,9 @@ choice is replaced by a schedule:
   chunk on (the gripper is the last action dimension; "closed" is below the centre of its
   training-statistics range). Only what a deployed policy knows is used;
 - ``time:<k>:<a>><b>``: ``a`` for the first ``k`` chunks, then ``b``;
+- with ``--then-ckpt``, a grasp or time schedule hands over to a second policy at its switch: the
+  first policy acts on ``a``, the second on ``b`` (two fixed-camera policies, e.g. Diffusion
+  Policy left until the grasp, then Diffusion Policy top);
 - ``expert:<k>:<cam>``: the task's scripted expert acts for the first ``k`` chunks (the frames
   are still taken from ``cam``), then the policy on ``cam``. Not a deployable schedule: it asks
   how the policy does once its first chunks are right, i.e. whether those chunks are where it
@@ -42,8 +45,9 @@ RESULTS = ROOT / "bench" / "results"
 class Scheduled:
     """A view-choosing policy whose next camera comes from a schedule instead of its selector."""
 
-    def __init__(self, policy, spec: str):
+    def __init__(self, policy, spec: str, then_policy=None):
         self.policy, self.spec = policy, spec
+        self.then_policy = then_policy
         cams = list(policy.cameras)
         kind, _, rest = spec.partition(":")
         self.hold = False
@@ -66,9 +70,20 @@ class Scheduled:
             raise SystemExit(
                 f"--schedules {spec!r}: give fixed:<cam>, grasp:<a>><b>, time:<k>:<a>><b> or expert:<k>:<cam>"
             )
-        bad = [c for c in (self.first, self.then) if c not in cams]
-        if bad:
-            raise SystemExit(f"--schedules {spec!r}: camera(s) {bad} are not among the policy's {cams}")
+        if then_policy is not None:
+            if self.switch not in ("grasp", "time"):
+                raise SystemExit(f"--then-ckpt needs a grasp: or time: schedule, not {spec!r}")
+            then_cams = list(then_policy.cameras)
+            if self.then not in then_cams:
+                msg = f"camera {self.then!r} is not among the --then-ckpt policy's {then_cams}"
+                raise SystemExit(f"--schedules {spec!r}: {msg}")
+            if self.first not in cams:
+                msg = f"camera {self.first!r} is not among the policy's {cams}"
+                raise SystemExit(f"--schedules {spec!r}: {msg}")
+        else:
+            bad = [c for c in (self.first, self.then) if c not in cams]
+            if bad:
+                raise SystemExit(f"--schedules {spec!r}: camera(s) {bad} are not among the policy's {cams}")
         # The normaliser's centre of the gripper action: the middle of its range with min-max scaling.
         self.closed_below = float(policy.module.normalizer.action_offset[-1])
         self.expert = None
@@ -86,6 +101,8 @@ class Scheduled:
 
     def reset(self, seed: int) -> list[str]:
         self.policy.reset(seed)
+        if self.then_policy is not None:
+            self.then_policy.reset(seed)
         if self.expert is not None:
             self.expert.reset(seed)
         self.chunks, self.switched = 0, False
@@ -102,7 +119,8 @@ class Scheduled:
 
             self.chunks += 1
             return PolicyOutput(np.repeat(self.last_action[None], self.policy.chunk_size, 0), [self.first])
-        out = self.policy.act(obs)
+        acting = self.then_policy if self.switched and self.then_policy is not None else self.policy
+        out = acting.act(obs)
         self.chunks += 1
         if self.switch == "grasp":
             self.switched = self.switched or bool(np.asarray(out.actions)[:, -1].min() < self.closed_below)
@@ -120,18 +138,31 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--seed", type=int, default=100_000, help="first evaluation seed (100000)")
     ap.add_argument("--work", default=str(ROOT / "repro"), help="where the evaluations' folders go")
+    ap.add_argument(
+        "--then-ckpt",
+        help="a second policy that acts after the switch of a grasp: or time: schedule (a handoff between "
+        "two fixed-camera policies, e.g. Diffusion Policy left, then Diffusion Policy top)",
+    )
     a = ap.parse_args(argv)
     from maeselect.eval.rollout import evaluate
     from maeselect.policy import CheckpointPolicy
 
     policy = CheckpointPolicy.from_checkpoint(a.ckpt)
     task = policy.task
+    then_policy = CheckpointPolicy.from_checkpoint(a.then_ckpt) if a.then_ckpt else None
+    if then_policy is not None and then_policy.task != task:
+        raise SystemExit(f"--then-ckpt is a {then_policy.task!r} policy; --ckpt is {task!r}")
     name = a.name or Path(a.ckpt).parts[-4]
     out = RESULTS / f"view_schedule_{task}_{name}.json"
     done = json.loads(out.read_text()) if out.exists() else {}
-    if done.get("checkpoint") != a.ckpt or done.get("seeds") != [a.seed, a.seed + a.episodes - 1]:
+    if (
+        done.get("checkpoint") != a.ckpt
+        or done.get("then_checkpoint") != a.then_ckpt
+        or done.get("seeds") != [a.seed, a.seed + a.episodes - 1]
+    ):
         done = {
             "checkpoint": a.ckpt,
+            "then_checkpoint": a.then_ckpt,
             "task": task,
             "seeds": [a.seed, a.seed + a.episodes - 1],
             "schedules": {},
@@ -139,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     for spec in a.schedules.split(","):
         if spec in done["schedules"]:
             continue
-        wrapped = Scheduled(policy, spec)
+        wrapped = Scheduled(policy, spec, then_policy)
         folder = Path(a.work) / task / "eval" / f"{name}@{spec.replace(':', '_').replace('>', '-')}"
         rep = evaluate(
             wrapped,

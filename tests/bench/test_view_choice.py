@@ -141,6 +141,33 @@ def test_schedules_drive_the_cameras(ckpt, tmp_path, monkeypatch):
         view_schedule.main([*args[:2], "--schedules", "fixed:wrist", *args[4:]])
 
 
+def test_then_ckpt_hands_over_to_a_second_policy_at_the_switch(ckpt):
+    """With a second policy, a time schedule's first chunk comes from the first policy and every later
+    one from the second, on the second camera; the second's cameras are checked."""
+    from maeselect.contract import Observation
+    from maeselect.policy import CheckpointPolicy
+
+    path, _ = ckpt
+    first, then = CheckpointPolicy.from_checkpoint(str(path)), CheckpointPolicy.from_checkpoint(str(path))
+    calls = []
+    for name, p in (("first", first), ("then", then)):
+        act = p.act
+        p.act = lambda obs, act=act, name=name: calls.append(name) or act(obs)
+    wrapped = view_schedule.Scheduled(first, "time:1:left>top", then)
+    assert wrapped.reset(100000) == ["left"]
+    qpos, seen, views = np.zeros(7, np.float32), ["left"], []
+    for k in range(3):  # each chunk observes the camera the previous one asked for
+        frames = {seen[0]: np.zeros((SIZE, SIZE, 3), np.uint8)}
+        seen = wrapped.act(Observation(frames, qpos, step=k * first.chunk_size)).next_views
+        views.append(seen)
+    assert calls == ["first", "then", "then"] and views == [["top"], ["top"], ["top"]]
+    with pytest.raises(SystemExit, match="grasp: or time:"):
+        view_schedule.Scheduled(first, "fixed:left", then)
+    then.cameras = ["left"]
+    with pytest.raises(SystemExit, match="--then-ckpt policy's"):
+        view_schedule.Scheduled(first, "time:1:left>top", then)
+
+
 def test_expert_schedule_plays_the_experts_first_chunks_then_the_policy(ckpt):
     from maeselect.contract import Observation
     from maeselect.eval.expert_policy import ExpertPolicy
