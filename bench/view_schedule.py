@@ -70,20 +70,14 @@ class Scheduled:
             raise SystemExit(
                 f"--schedules {spec!r}: give fixed:<cam>, grasp:<a>><b>, time:<k>:<a>><b> or expert:<k>:<cam>"
             )
-        if then_policy is not None:
-            if self.switch not in ("grasp", "time"):
-                raise SystemExit(f"--then-ckpt needs a grasp: or time: schedule, not {spec!r}")
-            then_cams = list(then_policy.cameras)
-            if self.then not in then_cams:
-                msg = f"camera {self.then!r} is not among the --then-ckpt policy's {then_cams}"
+        if then_policy is not None and self.switch not in ("grasp", "time"):
+            raise SystemExit(f"--then-ckpt needs a grasp: or time: schedule, not {spec!r}")
+        # The camera after the switch belongs to the policy that acts then.
+        then_cams, whose = (list(then_policy.cameras), "--then-ckpt ") if then_policy else (cams, "")
+        for cam, among, owner in ((self.first, cams, ""), (self.then, then_cams, whose)):
+            if cam not in among:
+                msg = f"camera {cam!r} is not among the {owner}policy's {among}"
                 raise SystemExit(f"--schedules {spec!r}: {msg}")
-            if self.first not in cams:
-                msg = f"camera {self.first!r} is not among the policy's {cams}"
-                raise SystemExit(f"--schedules {spec!r}: {msg}")
-        else:
-            bad = [c for c in (self.first, self.then) if c not in cams]
-            if bad:
-                raise SystemExit(f"--schedules {spec!r}: camera(s) {bad} are not among the policy's {cams}")
         # The normaliser's centre of the gripper action: the middle of its range with min-max scaling.
         self.closed_below = float(policy.module.normalizer.action_offset[-1])
         self.expert = None

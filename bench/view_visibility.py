@@ -51,6 +51,7 @@ def measure(task_id: str, cameras: list[str] | None, episodes: int, size: int, m
     """Per phase and camera, how often and how much the object and the goal are visible."""
     from tqdm import tqdm
 
+    from maeselect.sim.base import TaskError
     from maeselect.sim.registry import make
 
     task = make(task_id)
@@ -58,11 +59,6 @@ def measure(task_id: str, cameras: list[str] | None, episodes: int, size: int, m
     bodies = bodies or BODIES.get(task_id)
     if bodies is None:
         raise SystemExit(f"--bodies: no default for {task_id!r}; give the object's and the goal's body names")
-    names = [task.model.body(i).name for i in range(task.model.nbody)]
-    bad = [b for b in bodies if b not in names]
-    if bad:
-        task.close()
-        raise SystemExit(f"--bodies: {bad} not in the scene of {task.task_id!r}; its bodies: {names}")
     phases = ["start", *task.reward_stages]
     # per phase: its steps; per phase and camera: steps with each body visible, and its summed pixels (B,)
     steps = {p: 0 for p in phases}
@@ -70,6 +66,10 @@ def measure(task_id: str, cameras: list[str] | None, episodes: int, size: int, m
     area = {p: {c: np.zeros(len(bodies)) for c in cameras} for p in phases}
     t0 = time.time()
     try:
+        try:  # a wrong body name fails here, before any episode runs
+            task.body_pixels(cameras[0], bodies, size)
+        except TaskError as e:
+            raise SystemExit(f"--bodies: {e}") from None
         for seed in tqdm(range(HELDOUT_SEED, HELDOUT_SEED + episodes), desc=task_id, unit="ep"):
             plan = np.asarray(task.expert_actions(seed), dtype=np.float64)
             task.reset(seed)

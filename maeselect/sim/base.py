@@ -222,12 +222,15 @@ class Task(abc.ABC):
         ``camera`` now, from a (size, size) segmentation render: what occludes a body hides it."""
         self.check_cameras([camera])
         m = self.model
-        names = [m.body(i).name for i in range(m.nbody)]
-        bad = [b for b in bodies if b not in names]
-        if bad:
-            raise TaskError(f"{self.task_id}: no body {bad} in the scene; its bodies: {names}")
+        try:
+            body_ids = [m.body(b).id for b in bodies]
+        except KeyError:
+            names = [m.body(i).name for i in range(m.nbody)]
+            bad = [b for b in bodies if b not in names]
+            msg = f"no body {bad}: not in the scene of {self.task_id!r}; its bodies: {names}"
+            raise TaskError(msg) from None
         ids = self.renderer.segment(self.data, self.cameras[camera], size)
-        return [int(np.isin(ids, np.flatnonzero(m.geom_bodyid == m.body(b).id)).sum()) for b in bodies]
+        return [int(np.isin(ids, np.flatnonzero(m.geom_bodyid == i)).sum()) for i in body_ids]
 
     def observe(self, cameras=(), size: int = 96) -> dict:
         """Observation of the current state with frames of ``cameras`` only."""
