@@ -26,7 +26,9 @@ rows load one MV-MAE pretrained on the same demonstrations (stage 0, ``configs/m
 plus ``configs/mae/cpu.yaml`` plus the pretraining part of the same file).
 
 Results go to ``bench/results/repro_<task>.json`` after every row (atomically), so an interrupted
-run resumes where it stopped; a row whose settings changed is run again. Calls with other ``--rows``
+run resumes where it stopped; a row whose settings changed is run again. A row whose fit was
+interrupted goes on from its last finished epoch (``last.ckpt``; the row's record lists the parts
+under ``resumed``), unless ``--fresh``. Calls with other ``--rows``
 of the same task may run side by side (one collects and pretrains while the others wait; none
 loses another's rows). ``BENCHMARKS.md`` is
 rebuilt from every ``repro_*.json`` at the end (or alone with ``--report``).
@@ -649,6 +651,7 @@ def csv_logger(folder: Path) -> list[str]:
     return [
         "--trainer.logger=lightning.pytorch.loggers.CSVLogger",
         f"--trainer.logger.save_dir={folder}",
+        "--trainer.logger.version=0",  # a resumed fit keeps its checkpoints and log in version_0
         "--trainer.enable_progress_bar=false",
         f"--trainer.default_root_dir={folder}",
     ]
@@ -696,11 +699,15 @@ def fit_args(
     return args + extra
 
 
-def steps_of(ckpt: Path) -> int:
-    """Optimiser steps the run took (from its last checkpoint)."""
+def torch_load(ckpt: Path) -> dict:
     import torch
 
-    return int(torch.load(ckpt, map_location="cpu", weights_only=False).get("global_step", 0))
+    return torch.load(ckpt, map_location="cpu", weights_only=False)
+
+
+def steps_of(ckpt: Path) -> int:
+    """Optimiser steps the run took (from its last checkpoint)."""
+    return int(torch_load(ckpt).get("global_step", 0))
 
 
 def final_val_l1s(run_dir: Path) -> dict[str, float]:
@@ -731,20 +738,98 @@ def val_l1_fields(run_dir: Path) -> dict:
     return {"val_action_l1": values.get(""), **({"val_action_l1_per_view": per_view} if per_view else {})}
 
 
+ATTEMPT = "attempt.json"  # in a row's run folder while it trains: what a resumed fit continues
+
+
+def resumable(run_dir: Path, settings: str) -> tuple[Path, dict] | None:
+    """The ``last.ckpt`` and attempt record of an interrupted fit of ``run_dir`` with these
+    ``settings``, or None (no record, other settings, or no single checkpoint to go on from)."""
+    record = run_dir / ATTEMPT
+    found = sorted(run_dir.rglob("last.ckpt"))
+    if not record.exists() or len(found) != 1:
+        return None
+    attempt = json.loads(record.read_text())
+    return (found[0], attempt) if attempt.get("settings") == settings else None
+
+
+def merge_metrics(log_dir: Path, before: Path, epochs_done: int) -> None:
+    """Put the interrupted fit's CSV rows (``before``, its first ``epochs_done`` epochs) in front of
+    the resumed fit's ``metrics.csv`` in ``log_dir``; its rows of the unfinished epoch after them
+    are dropped, since the resumed fit runs that epoch again. Written to a temporary file, then
+    renamed."""
+    import csv
+
+    def rows(path: Path) -> list[dict]:
+        if not path.exists():
+            return []
+        with open(path, newline="") as f:
+            return list(csv.DictReader(f))
+
+    old = [r for r in rows(before) if r.get("epoch", "") == "" or int(r["epoch"]) < epochs_done]
+    new = rows(log_dir / "metrics.csv")
+    keys = sorted({k for r in old + new for k in r})
+    tmp = log_dir / f"metrics.csv.{os.getpid()}.tmp"
+    with open(tmp, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=keys)
+        writer.writeheader()
+        writer.writerows(old + new)
+    os.replace(tmp, log_dir / "metrics.csv")
+    before.unlink()
+
+
 def run_row(
-    task: str, row: Row, work: Path, s: dict, mae: dict | None, threads: int, epochs: int | None = None
+    task: str,
+    row: Row,
+    work: Path,
+    s: dict,
+    mae: dict | None,
+    threads: int,
+    epochs: int | None = None,
+    settings: str = "",
+    resume: bool = True,
 ) -> dict:
+    """Train, evaluate and describe one row. An interrupted fit of the same ``settings`` (its run
+    folder's attempt record says which) goes on from its ``last.ckpt`` when ``resume``; the row
+    then records each resumed part under ``resumed``."""
     home = home_of(work, s)
     run_dir = home / "runs" / row.key
-    if run_dir.exists():  # an interrupted row starts over: its settings are the same, its state is not
-        shutil.rmtree(run_dir)
-    started_at = commit()  # the code that trains this row (HEAD may move while it runs)
+    found = resumable(run_dir, settings) if resume and settings else None
+    if found is None:
+        if run_dir.exists():  # another row's settings, or nothing to go on from: start over
+            shutil.rmtree(run_dir)
+        attempt = {"settings": settings, "commit": commit(), "parts": []}
+    else:
+        last, attempt = found
+        state = torch_load(last)
+        # The part that ran: until its last checkpoint, which is where this fit goes on from.
+        attempt["parts"].append(
+            {
+                "epochs_done": int(state["epoch"]) + 1,  # Lightning stores the 0-based epoch
+                "steps": int(state.get("global_step", 0)),
+                "train_s": round(last.stat().st_mtime - attempt["started"], 1),
+                "commit": attempt["commit_now"],
+            }
+        )
+        log = last.parent.parent / "metrics.csv"
+        if log.exists():
+            log.rename(log.with_name(f"metrics.part{len(attempt['parts'])}.csv"))
+    started_at = attempt["commit"]  # the code that started this row (HEAD may move while it runs)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    attempt.update(started=time.time(), commit_now=commit())
+    atomic_json(run_dir / ATTEMPT, attempt)
     cmd = fit_args(task, row, work, s, mae["ckpt"] if mae else None, epochs)
-    train_s = run_logged(cmd, home / "logs" / f"{row.key}.fit.txt", work, threads)
-    found = sorted(run_dir.rglob("last.ckpt"))
-    if len(found) != 1:
-        raise RuntimeError(f"{row.key}: expected one last.ckpt under {run_dir}, found {found}")
-    ckpt = found[0]
+    go_on = ["--ckpt_path", str(found[0])] if found else []
+    train_s = run_logged(cmd + go_on, home / "logs" / f"{row.key}.fit.txt", work, threads)
+    train_s += sum(p["train_s"] for p in attempt["parts"])
+    found_ckpts = sorted(run_dir.rglob("last.ckpt"))
+    if len(found_ckpts) != 1:
+        raise RuntimeError(f"{row.key}: expected one last.ckpt under {run_dir}, found {found_ckpts}")
+    ckpt = found_ckpts[0]
+    for k, part in enumerate(attempt["parts"], 1):
+        before = ckpt.parent.parent / f"metrics.part{k}.csv"
+        if before.exists():
+            merge_metrics(ckpt.parent.parent, before, part["epochs_done"])
+    (run_dir / ATTEMPT).unlink()
     steps, epochs = steps_of(ckpt), epochs or s["policy"]["trainer"]["max_epochs"]
     ev = s["eval"]
     eval_s, reports = 0.0, {}
@@ -808,6 +893,9 @@ def run_row(
         # not its weights, and that alone moved a row by 10 of 50 placements.
         **({"mae_ckpt_sha256": file_sha256(Path(mae["ckpt"]))} if mae and uses_mae(row) else {}),
         "commit": started_at,
+        # A fit that went on from its end-of-epoch checkpoint trains as an unbroken one would
+        # (docs/reliability.md); the record still says where it broke and what each part cost.
+        **({"resumed": attempt["parts"]} if attempt["parts"] else {}),
         "finished": time.strftime("%Y-%m-%d %H:%M:%S"),
     }
 
@@ -950,7 +1038,9 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
     def one(r: Row) -> None:
         t0 = time.perf_counter()
         say(f"  start {r.key}")
-        res = run_row(task, r, work, s, results.get("mae"), threads, epochs.get(r.key))
+        res = run_row(
+            task, r, work, s, results.get("mae"), threads, epochs.get(r.key), wanted(r), resume=not fresh
+        )
         res["settings"] = wanted(r)
         with lock:
             results["rows"][r.key] = res

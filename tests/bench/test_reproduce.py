@@ -174,6 +174,47 @@ def test_two_calls_side_by_side_keep_both_rows(toy):
     assert "| Diffusion Policy | " in (toy / "B.md").read_text()
 
 
+def test_an_interrupted_row_goes_on_from_its_last_epoch(toy, monkeypatch):
+    """A row whose fit was cut after its first epoch (the machine went away) resumes from that
+    epoch's last.ckpt on the next call with the same settings, in stage two where it is due, and
+    says so in its record; its log holds both epochs once."""
+    import torch
+
+    real, cut = reproduce.run_logged, []
+
+    def cut_after_first_epoch(cmd, log, cwd, threads):
+        if log.name == "mae_select.fit.txt" and not cut:
+            cut.append(real([*cmd, "--trainer.max_steps=2"], log, cwd, threads))  # 2 batches: 1 epoch
+            raise RuntimeError("the machine went away")
+        return real(cmd, log, cwd, threads)
+
+    monkeypatch.setattr(reproduce, "run_logged", cut_after_first_epoch)
+    with pytest.raises(RuntimeError, match="went away"):
+        run(toy, "--task", "pick_up_cup", "--rows", "mae_select")
+    run_dir = toy / "work" / "pick_up_cup" / "runs" / "mae_select"
+    assert (run_dir / reproduce.ATTEMPT).exists()
+
+    row = run(toy, "--task", "pick_up_cup", "--rows", "mae_select")["rows"]["mae_select"]
+    assert "--ckpt_path" in (toy / "work" / "pick_up_cup" / "logs" / "mae_select.fit.txt").read_text()
+    assert row["steps"] == 4 and row["epochs"] == 2  # the whole budget, not 2 + 4
+    (part,) = row["resumed"]
+    assert part["epochs_done"] == 1 and part["steps"] == 2 and 0 < part["train_s"] <= row["train_wall_s"]
+    assert "--ckpt_path" not in row["command"]  # the command that reproduces the row
+    (last,) = run_dir.rglob("last.ckpt")
+    assert int(torch.load(last, map_location="cpu", weights_only=False)["state_dict"]["stage"]) == 2
+    (log,) = run_dir.rglob("metrics.csv")
+    import csv
+
+    with open(log, newline="") as f:
+        val_epochs = [int(r["epoch"]) for r in csv.DictReader(f) if r.get("val/action_l1")]
+    assert val_epochs == [0, 1] and not list(run_dir.rglob("metrics.part*.csv"))
+    assert not (run_dir / reproduce.ATTEMPT).exists()
+
+    # An attempt of other settings is not gone on from: a changed size starts the row over.
+    (run_dir / reproduce.ATTEMPT).write_text(json.dumps({"settings": "other", "parts": []}))
+    assert reproduce.resumable(run_dir, row["settings"]) is None
+
+
 def test_bad_task_and_rows_name_the_choices(toy):
     with pytest.raises(SystemExit, match="tasks: .*box_in_bin"):
         reproduce.main(["--task", "box_in_nowhere", "--work", str(toy / "w")])
