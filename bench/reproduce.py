@@ -752,11 +752,11 @@ def resumable(run_dir: Path, settings: str) -> tuple[Path, dict] | None:
     return (found[0], attempt) if attempt.get("settings") == settings else None
 
 
-def merge_metrics(log_dir: Path, before: Path, epochs_done: int) -> None:
-    """Put the interrupted fit's CSV rows (``before``, its first ``epochs_done`` epochs) in front of
-    the resumed fit's ``metrics.csv`` in ``log_dir``; its rows of the unfinished epoch after them
-    are dropped, since the resumed fit runs that epoch again. Written to a temporary file, then
-    renamed."""
+def merge_metrics(log_dir: Path, parts: list[dict]) -> None:
+    """Put the interrupted fits' CSV rows (``metrics.part<k>.csv``: part k's epochs before its
+    ``epochs_done``) in front of the last fit's ``metrics.csv`` in ``log_dir``, in order. Each
+    part's rows of the epoch it did not finish are dropped, since the next fit ran that epoch
+    again. Written to a temporary file, then renamed; the part files are removed."""
     import csv
 
     def rows(path: Path) -> list[dict]:
@@ -765,16 +765,23 @@ def merge_metrics(log_dir: Path, before: Path, epochs_done: int) -> None:
         with open(path, newline="") as f:
             return list(csv.DictReader(f))
 
-    old = [r for r in rows(before) if r.get("epoch", "") == "" or int(r["epoch"]) < epochs_done]
-    new = rows(log_dir / "metrics.csv")
-    keys = sorted({k for r in old + new for k in r})
+    befores = [log_dir / f"metrics.part{k}.csv" for k in range(1, len(parts) + 1)]
+    merged = [
+        r
+        for before, part in zip(befores, parts, strict=True)
+        for r in rows(before)
+        if r.get("epoch", "") == "" or int(r["epoch"]) < part["epochs_done"]
+    ]
+    merged += rows(log_dir / "metrics.csv")
+    keys = sorted({k for r in merged for k in r})
     tmp = log_dir / f"metrics.csv.{os.getpid()}.tmp"
     with open(tmp, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=keys)
         writer.writeheader()
-        writer.writerows(old + new)
+        writer.writerows(merged)
     os.replace(tmp, log_dir / "metrics.csv")
-    before.unlink()
+    for before in befores:
+        before.unlink(missing_ok=True)
 
 
 def run_row(
@@ -800,19 +807,22 @@ def run_row(
         attempt = {"settings": settings, "commit": commit(), "parts": []}
     else:
         last, attempt = found
-        state = torch_load(last)
-        # The part that ran: until its last checkpoint, which is where this fit goes on from.
-        attempt["parts"].append(
-            {
-                "epochs_done": int(state["epoch"]) + 1,  # Lightning stores the 0-based epoch
-                "steps": int(state.get("global_step", 0)),
-                "train_s": round(last.stat().st_mtime - attempt["started"], 1),
-                "commit": attempt["commit_now"],
-            }
-        )
         log = last.parent.parent / "metrics.csv"
-        if log.exists():
-            log.rename(log.with_name(f"metrics.part{len(attempt['parts'])}.csv"))
+        ran = last.stat().st_mtime - attempt["started"]
+        if ran > 0:  # the fit that stopped finished an epoch: a part, until its last checkpoint
+            state = torch_load(last)
+            attempt["parts"].append(
+                {
+                    "epochs_done": int(state["epoch"]) + 1,  # Lightning stores the 0-based epoch
+                    "steps": int(state.get("global_step", 0)),
+                    "train_s": round(ran, 1),
+                    "commit": attempt["commit_now"],
+                }
+            )
+            if log.exists():
+                log.rename(log.with_name(f"metrics.part{len(attempt['parts'])}.csv"))
+        else:  # it stopped within its first epoch: nothing of it is kept
+            log.unlink(missing_ok=True)
     started_at = attempt["commit"]  # the code that started this row (HEAD may move while it runs)
     run_dir.mkdir(parents=True, exist_ok=True)
     attempt.update(started=time.time(), commit_now=commit())
@@ -825,10 +835,8 @@ def run_row(
     if len(found_ckpts) != 1:
         raise RuntimeError(f"{row.key}: expected one last.ckpt under {run_dir}, found {found_ckpts}")
     ckpt = found_ckpts[0]
-    for k, part in enumerate(attempt["parts"], 1):
-        before = ckpt.parent.parent / f"metrics.part{k}.csv"
-        if before.exists():
-            merge_metrics(ckpt.parent.parent, before, part["epochs_done"])
+    if attempt["parts"]:
+        merge_metrics(ckpt.parent.parent, attempt["parts"])
     (run_dir / ATTEMPT).unlink()
     steps, epochs = steps_of(ckpt), epochs or s["policy"]["trainer"]["max_epochs"]
     ev = s["eval"]

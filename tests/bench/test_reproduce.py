@@ -175,29 +175,33 @@ def test_two_calls_side_by_side_keep_both_rows(toy):
 
 
 def test_an_interrupted_row_goes_on_from_its_last_epoch(toy, monkeypatch):
-    """A row whose fit was cut after its first epoch (the machine went away) resumes from that
-    epoch's last.ckpt on the next call with the same settings, in stage two where it is due, and
-    says so in its record; its log holds both epochs once."""
+    """A row whose fit was cut after its first epoch (the machine went away), then cut again
+    before it finished another, resumes from that epoch's last.ckpt on the next call with the
+    same settings, in stage two where it is due, and says so in its record; its log holds both
+    epochs once."""
     import torch
 
-    real, cut = reproduce.run_logged, []
+    real, cuts = reproduce.run_logged, []
 
-    def cut_after_first_epoch(cmd, log, cwd, threads):
-        if log.name == "mae_select.fit.txt" and not cut:
-            cut.append(real([*cmd, "--trainer.max_steps=2"], log, cwd, threads))  # 2 batches: 1 epoch
-            raise RuntimeError("the machine went away")
+    def cut(cmd, log, cwd, threads):
+        if log.name == "mae_select.fit.txt" and len(cuts) < 2:
+            cuts.append(cmd)
+            if len(cuts) == 1:  # the first fit finishes its first epoch (2 batches), then goes away
+                real([*cmd, "--trainer.max_steps=2"], log, cwd, threads)
+            raise RuntimeError("the machine went away")  # the second, before it finished an epoch
         return real(cmd, log, cwd, threads)
 
-    monkeypatch.setattr(reproduce, "run_logged", cut_after_first_epoch)
-    with pytest.raises(RuntimeError, match="went away"):
-        run(toy, "--task", "pick_up_cup", "--rows", "mae_select")
+    monkeypatch.setattr(reproduce, "run_logged", cut)
+    for _ in range(2):
+        with pytest.raises(RuntimeError, match="went away"):
+            run(toy, "--task", "pick_up_cup", "--rows", "mae_select")
     run_dir = toy / "work" / "pick_up_cup" / "runs" / "mae_select"
-    assert (run_dir / reproduce.ATTEMPT).exists()
+    assert (run_dir / reproduce.ATTEMPT).exists() and "--ckpt_path" in cuts[1]
 
     row = run(toy, "--task", "pick_up_cup", "--rows", "mae_select")["rows"]["mae_select"]
     assert "--ckpt_path" in (toy / "work" / "pick_up_cup" / "logs" / "mae_select.fit.txt").read_text()
     assert row["steps"] == 4 and row["epochs"] == 2  # the whole budget, not 2 + 4
-    (part,) = row["resumed"]
+    (part,) = row["resumed"]  # the attempt that finished no epoch is no part
     assert part["epochs_done"] == 1 and part["steps"] == 2 and 0 < part["train_s"] <= row["train_wall_s"]
     assert "--ckpt_path" not in row["command"]  # the command that reproduces the row
     (last,) = run_dir.rglob("last.ckpt")
