@@ -837,7 +837,6 @@ def run_row(
     ckpt = found_ckpts[0]
     if attempt["parts"]:
         merge_metrics(ckpt.parent.parent, attempt["parts"])
-    (run_dir / ATTEMPT).unlink()
     steps, epochs = steps_of(ckpt), epochs or s["policy"]["trainer"]["max_epochs"]
     ev = s["eval"]
     eval_s, reports = 0.0, {}
@@ -867,6 +866,9 @@ def run_row(
             threads,
         )
         reports[view] = json.loads((home / "eval" / name / "eval.json").read_text())
+    # Only now is the attempt over: a row cut during its evaluation goes on from its last epoch
+    # (a fit with nothing left to train), not from epoch 0.
+    (run_dir / ATTEMPT).unlink()
     out = home / "eval" / row.key
     report = next(iter(reports.values()))
     vc = report["view_counts"]
