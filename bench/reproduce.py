@@ -800,13 +800,14 @@ def run_row(
     then records each resumed part under ``resumed``."""
     home = home_of(work, s)
     run_dir = home / "runs" / row.key
-    found = resumable(run_dir, settings) if resume and settings else None
-    if found is None:
+    interrupted = resumable(run_dir, settings) if resume and settings else None
+    last: Path | None = None  # the checkpoint this fit goes on from
+    if interrupted is None:
         if run_dir.exists():  # another row's settings, or nothing to go on from: start over
             shutil.rmtree(run_dir)
         attempt = {"settings": settings, "commit": commit(), "parts": []}
     else:
-        last, attempt = found
+        last, attempt = interrupted
         log = last.parent.parent / "metrics.csv"
         ran = last.stat().st_mtime - attempt["started"]
         if ran > 0:  # the fit that stopped finished an epoch: a part, until its last checkpoint
@@ -828,13 +829,13 @@ def run_row(
     attempt.update(started=time.time(), commit_now=commit())
     atomic_json(run_dir / ATTEMPT, attempt)
     cmd = fit_args(task, row, work, s, mae["ckpt"] if mae else None, epochs)
-    go_on = ["--ckpt_path", str(found[0])] if found else []
+    go_on = ["--ckpt_path", str(last)] if last else []
     train_s = run_logged(cmd + go_on, home / "logs" / f"{row.key}.fit.txt", work, threads)
     train_s += sum(p["train_s"] for p in attempt["parts"])
-    found_ckpts = sorted(run_dir.rglob("last.ckpt"))
-    if len(found_ckpts) != 1:
-        raise RuntimeError(f"{row.key}: expected one last.ckpt under {run_dir}, found {found_ckpts}")
-    ckpt = found_ckpts[0]
+    found = sorted(run_dir.rglob("last.ckpt"))
+    if len(found) != 1:
+        raise RuntimeError(f"{row.key}: expected one last.ckpt under {run_dir}, found {found}")
+    ckpt = found[0]
     if attempt["parts"]:
         merge_metrics(ckpt.parent.parent, attempt["parts"])
     steps, epochs = steps_of(ckpt), epochs or s["policy"]["trainer"]["max_epochs"]

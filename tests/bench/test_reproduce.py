@@ -179,6 +179,8 @@ def test_an_interrupted_row_goes_on_from_its_last_epoch(toy, monkeypatch):
     before it finished another, resumes from that epoch's last.ckpt on the next call with the
     same settings, in stage two where it is due, and says so in its record; its log holds both
     epochs once."""
+    import csv
+
     import torch
 
     real, cuts = reproduce.run_logged, []
@@ -207,8 +209,6 @@ def test_an_interrupted_row_goes_on_from_its_last_epoch(toy, monkeypatch):
     (last,) = run_dir.rglob("last.ckpt")
     assert int(torch.load(last, map_location="cpu", weights_only=False)["state_dict"]["stage"]) == 2
     (log,) = run_dir.rglob("metrics.csv")
-    import csv
-
     with open(log, newline="") as f:
         val_epochs = [int(r["epoch"]) for r in csv.DictReader(f) if r.get("val/action_l1")]
     assert val_epochs == [0, 1] and not list(run_dir.rglob("metrics.part*.csv"))
