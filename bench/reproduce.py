@@ -296,6 +296,22 @@ def plan(task: str, tables: list[str], cameras: list[str] | None = None) -> Plan
                         "select",
                     )
                 )
+            if not fast:
+                # Not the paper's method: the selector over one Diffusion Policy per camera (its own
+                # ResNet and decoder), with the settings of the best MAE-Select row above. Where
+                # MAE-Select loses because its MV-MAE context does, this asks whether a trained
+                # selector pays over the policies that a fixed hand-over made win.
+                p.rows.append(
+                    Row(
+                        "dp_select",
+                        table,
+                        "dp_select",
+                        "DP-Select: a Diffusion Policy per camera, counterfactual selector (not the paper's)",
+                        None,
+                        (),
+                        "select",
+                    )
+                )
         else:
             raise SystemExit(f"reproduce: unknown table {table!r}; choose from {', '.join(TABLES)}")
     seen: dict[str, Row] = {}
@@ -694,7 +710,7 @@ def fit_args(
         args.append("--model.init_args.resnet=" + json.dumps(s["resnet"][decoder]))
     if decoder == "diffusion" and s.get("diffusion"):
         args += [f"--model.init_args.decoder.init_args.{k}={v}" for k, v in s["diffusion"].items()]
-    if row.method == "mae_select" and s.get("selector"):
+    if row.views is None and s.get("selector"):  # MAE-Select and DP-Select
         args += [f"--model.init_args.selector.init_args.{k}={v}" for k, v in s["selector"].items()]
     return args + extra
 

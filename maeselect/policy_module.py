@@ -11,7 +11,11 @@ MAE-Encoder           ``mae_encoder``  DiffusionDecoder    fixed ``views``
 ACT                   ``resnet``       ACTDecoder          fixed ``views``
 MAE-ACT               ``mae_context``  ACTDecoder          fixed ``views``
 MAE-Select            ``mae_context``  either              ``selector``
+DP-Select (not paper) ``resnet``       one per camera      ``selector``
 ====================  ===============  ==================  ===================
+
+DP-Select gives every camera its own ResNet and decoder (``phi_per_view``, ``decoder_per_view``):
+one Diffusion Policy per camera under one selector (``configs/<task>_dp_select.yaml``).
 
 With a selector (MAE-Select), a training step follows Algorithm 1 on a chunk pair (D_t, D_{t+T}):
 
@@ -113,8 +117,9 @@ class PolicyModule(L.LightningModule):
         decoder_per_view: build the decoder once per camera and let each sample's camera choose
             which one acts (off by default: the paper shares one decoder); see
             :class:`~maeselect.models.decoders.per_view.PerViewDecoder`.
-        phi_per_view: one copy of the pretrained MV-MAE per camera, each fine-tuned by its own
-            camera's samples (off by default: the paper shares phi); see
+        phi_per_view: one copy of the observation encoder (the pretrained MV-MAE, or the ResNet)
+            per camera, each trained by its own camera's samples (off by default: the paper shares
+            phi); see
             :class:`~maeselect.models.per_view_observation.PerViewObservation`.
         phi_views: the cameras whose samples' action losses train the observation encoder (phi, the
             MV-MAE); a sample seen from another camera reaches its decoder through a detached context,

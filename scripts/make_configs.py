@@ -89,7 +89,23 @@ METHODS: dict[str, tuple[str, str, bool, str]] = {
         True,
         "MAE-Select (Algorithm 1): MV-MAE + diffusion + selector",
     ),
+    "dp_select": (
+        "resnet",
+        "diffusion",
+        True,
+        "DP-Select (not the paper's method): a Diffusion Policy per camera (its own ResNet-18 and\n"
+        "diffusion decoder) + a viewpoint selector trained by the counterfactual objective",
+    ),
 }
+# DP-Select's parts beyond the selector: one ResNet and one decoder per camera, the selector trained
+# on the exact per-camera comparison, and every camera's policy trained on chunk t+T. These are the
+# settings of the best MAE-Select variant of issue 18, fixed there before DP-Select existed.
+DP_SELECT = dict(
+    decoder_per_view=True,
+    phi_per_view=True,
+    objective="counterfactual",
+    objective_args={"train_views": "all"},
+)
 
 # The paper's image pipeline at full scale: 224x224 network input. Frames are rendered at 240 and
 # randomly cropped to 224 in training (centre crop in evaluation), as Diffusion Policy crops.
@@ -167,7 +183,9 @@ def experiment(task: str, method: str) -> dict:
             "class_path": "maeselect.models.selector.ViewSelector",
             "init_args": {"hidden": 256, "depth": 2, "heads": 4},
         }
-        model.update(lambda1=2.0, lambda2=1.0, stage_two_at=0.5)
+        model.update(lambda1=2.0, lambda2=1.0 if observation.startswith("mae") else 0.0, stage_two_at=0.5)
+        if method == "dp_select":
+            model.update(DP_SELECT)
     else:
         model["views"] = list(t["cameras"])
         model["lambda2"] = 1.0 if observation.startswith("mae") else 0.0

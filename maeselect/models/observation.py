@@ -257,19 +257,27 @@ def build_observation(
 ) -> ObservationEncoder:
     """The observation encoder ``kind`` (one of :data:`OBSERVATIONS`) with its own options.
 
-    ``per_view``: one copy of the MV-MAE per camera
-    (:class:`~maeselect.models.per_view_observation.PerViewObservation`; ``mae_context`` only).
+    ``per_view``: one copy of the encoder per camera
+    (:class:`~maeselect.models.per_view_observation.PerViewObservation`; ``mae_context`` or
+    ``resnet``).
     """
     if kind not in OBSERVATIONS:
         raise ValueError(f"model.init_args.observation {kind!r} is not one of {sorted(OBSERVATIONS)}")
-    if per_view and kind != "mae_context":
-        raise ValueError(f"model.init_args.phi_per_view is for observation: mae_context, not {kind}")
+    if per_view and kind not in ("mae_context", "resnet"):
+        raise ValueError(
+            f"model.init_args.phi_per_view is for observation: mae_context or resnet, not {kind}"
+        )
     if mark_visible and kind != "mae_context":
         raise ValueError(f"model.init_args.mark_visible is for observation: mae_context, not {kind}")
     if kind == "resnet":
         if context_cache:
             raise ValueError("model.init_args.context_cache is for MV-MAE observations, not resnet")
-        return ResNetObservation(cameras, image_size, state_dim, resnet=resnet)
+        encoder = ResNetObservation(cameras, image_size, state_dim, resnet=resnet)
+        if per_view:
+            from maeselect.models.per_view_observation import PerViewObservation
+
+            return PerViewObservation(encoder, cameras)
+        return encoder
     if context_cache and kind != "mae_context":
         raise ValueError(f"model.init_args.context_cache is for observation: mae_context, not {kind}")
     if kind == "mae_context":

@@ -1,4 +1,4 @@
-"""One MV-MAE (phi) per camera: phi^v, chosen by the camera each sample was seen from.
+"""One observation encoder (phi) per camera: phi^v, chosen by the camera each sample was seen from.
 
 MAE-Select needs one policy that acts from whichever camera the selector picked. A decoder per
 camera (:class:`~maeselect.models.decoders.per_view.PerViewDecoder`) removed what sharing the
@@ -11,8 +11,12 @@ its own samples' action losses. It is the full-rank upper bound of any per-camer
 shared phi: if copies do not help, a low-rank adapter will not either.
 
 It is an option of the policy module (``phi_per_view: true``). Every copy starts from the same
-pretrained weights. The compute per sample stays that of one MV-MAE; parameters and optimiser
-state grow V-fold.
+pretrained weights. It also copies a ResNet (``observation: resnet``): with a decoder per camera,
+that is one Diffusion Policy per camera under one selector (DP-Select, ``configs/<task>_dp_select.yaml``;
+not the paper's method). On ``box_in_bin_screen`` two such one-camera policies, handed over at the
+grasp by a fixed rule, beat both fixed cameras (BENCHMARKS.md, issue 18); DP-Select asks whether a
+trained selector finds that hand-over. The compute per sample stays that of one encoder; parameters
+and optimiser state grow V-fold.
 
 L_MAE: copy v reconstructs every view of every V-th sample of the batch (rows v, v + V, ...), so
 the reconstruction costs what one MV-MAE's does, and the returned loss is the sum of the copies'
@@ -27,7 +31,7 @@ import copy
 import torch
 from torch import nn
 
-from maeselect.models.observation import MAEContext, ObservationEncoder
+from maeselect.models.observation import ObservationEncoder
 from maeselect.models.routing import camera_groups, in_batch_order
 
 
@@ -35,11 +39,12 @@ class PerViewObservation(ObservationEncoder):
     """``copies[v]`` turns the views seen from camera v into C_t (B, N, D).
 
     Args:
-        base: the MV-MAE context encoder to copy, once per camera, in the policy's camera order.
+        base: the observation encoder to copy, once per camera, in the policy's camera order: the
+            MV-MAE context (:class:`~maeselect.models.observation.MAEContext`) or the ResNet.
         cameras: the policy's cameras (V >= 1).
     """
 
-    def __init__(self, base: MAEContext, cameras: list[str]):
+    def __init__(self, base: ObservationEncoder, cameras: list[str]):
         super().__init__()
         if base.frozen:
             raise ValueError(
@@ -48,14 +53,19 @@ class PerViewObservation(ObservationEncoder):
             )
         self.copies = nn.ModuleList([base] + [copy.deepcopy(base) for _ in cameras[1:]])
         self.out_dim = base.out_dim
-        self.mae_cameras = list(base.mae_cameras)
-        # The camera order of every copy, kept where the policy's checkpoint checks look for it.
-        self.register_buffer("mae_ids", base.mae_ids.clone())
+        if hasattr(base, "mae_ids"):
+            self.mae_cameras = list(base.mae_cameras)
+            # The camera order of every copy, kept where the policy's checkpoint checks look for it.
+            self.register_buffer("mae_ids", base.mae_ids.clone())
 
     @property
     def mae(self) -> nn.Module:
-        """Copy 0's MV-MAE: what the checkpoint records as the MV-MAE's architecture."""
-        return self.copies[0].mae
+        """Copy 0's MV-MAE: what the checkpoint records as the MV-MAE's architecture (an
+        AttributeError for ResNet copies, which have none)."""
+        mae = getattr(self.copies[0], "mae", None)
+        if mae is None:
+            raise AttributeError("PerViewObservation of ResNet copies has no MV-MAE")
+        return mae
 
     def forward(
         self,

@@ -273,5 +273,31 @@ def test_phi_per_view_trains_each_cameras_own_mv_mae():
         make_module(phi_per_view=True, freeze_mae=True, objective="counterfactual")
     with pytest.raises(ValueError, match="phi_per_view needs one camera a sample"):
         make_module(select=False, views=list(CAMERAS), phi_per_view=True)
-    with pytest.raises(ValueError, match="phi_per_view is for observation: mae_context"):
-        make_module(observation="resnet", phi_per_view=True)
+    with pytest.raises(ValueError, match="phi_per_view is for observation: mae_context or resnet"):
+        make_module(observation="mae_encoder", phi_per_view=True)
+
+
+def test_dp_select_gives_each_camera_its_own_resnet_and_decoder():
+    """DP-Select (``observation: resnet`` with a ResNet and a decoder per camera): a sample's action
+    losses train its own camera's ResNet and decoder only, there is no L_MAE, and the selector
+    still learns from the counterfactual comparison of the cameras."""
+    torch.manual_seed(0)
+    module = make_module(
+        observation="resnet", decoder_per_view=True, phi_per_view=True, objective="counterfactual",
+        lambda2=0.0, stage_two_at=1.0,
+    )
+    copies = module.observation.copies
+    assert len(copies) == len(CAMERAS) and not hasattr(module.observation, "mae_ids")
+    assert _who_learns(module, list(copies)) == {
+        ("action", 0): [True, False],
+        ("action", 1): [False, True],
+        ("next_action", 0): [True, False],
+        ("next_action", 1): [False, True],
+    }
+    module.set_stage(2)
+    out = module.losses(make_batch(b=4))
+    assert out.get("mae") is None
+    module.zero_grad(set_to_none=True)
+    out["selector_loss"].backward()
+    assert _selector_grad_norm({n: p.grad for n, p in module.named_parameters() if p.grad is not None}) > 0
+    assert module.spec()["observation"] == "resnet" and module.spec()["phi_per_view"]
