@@ -281,6 +281,7 @@ def test_plan_of_the_selection_and_fast_tables():
         "mae_select_cf_all_per_view",
         "mae_select_cf_all",
         "mae_select_ctx",
+        "dp_select",
         "f_mae_diffusion_top",
         "f_mae_diffusion_left",
         "f_mae_agnostic",
@@ -315,6 +316,14 @@ def test_plan_of_the_selection_and_fast_tables():
     assert not fixed_phi_copies & set(rows)
     assert set(reproduce.FAST) <= set(rows["f_mae_select_ctx"].args)
     assert not set(reproduce.FAST) & set(rows["mae_select_cf"].args)
+    # DP-Select trains from its own config: the CPU ResNet and selector, and no MV-MAE.
+    assert "f_dp_select" not in rows and rows["dp_select"].views is None
+    s = reproduce.size("box_in_bin")
+    args = reproduce.fit_args("box_in_bin", rows["dp_select"], Path("/tmp/w"), s, mae_ckpt="mae.ckpt")
+    assert args[4].endswith("configs/box_in_bin_dp_select.yaml")
+    assert not any("mae_ckpt" in a for a in args)
+    assert "--model.init_args.resnet=" + json.dumps(s["resnet"]["diffusion"]) in args
+    assert f"--model.init_args.selector.init_args.hidden={s['selector']['hidden']}" in args
 
 
 def test_fast_view_agnostic_row_is_evaluated_on_each_camera(toy, capsys):
