@@ -1,0 +1,82 @@
+"""maeselect.compose: one view-choosing policy from one-camera Diffusion Policy checkpoints trained by
+the CLI; each camera's copy acts exactly as the checkpoint it came from."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from maeselect.checkpoints import CheckpointError
+from maeselect.compose import compose, save
+from maeselect.contract import Observation
+from maeselect.policy import CheckpointPolicy
+
+ROOT = Path(__file__).resolve().parents[2]
+SIZE = 72
+
+
+@pytest.fixture(scope="module")
+def one_camera_ckpts(tmp_path_factory) -> dict[str, Path]:
+    """A Diffusion Policy per camera of box_in_bin (CPU overlay, 2 steps), trained by the CLI."""
+    from maeselect.sim.collect import collect
+    from maeselect.train import build_cli
+
+    tmp = tmp_path_factory.mktemp("compose")
+    collect("box_in_bin", tmp / "data", episodes=3, image_size=SIZE, seed=0, workers=1, progress=False)
+    out = {}
+    for cam in ("top", "left"):
+        build_cli(
+            [
+                "fit",
+                "--config", str(ROOT / "configs" / "box_in_bin_dp.yaml"),
+                "--config", str(ROOT / "configs" / "cpu.yaml"),
+                f"--data.init_args.data_dir={tmp / 'data'}",
+                f"--model.init_args.views=[{cam}]",
+                "--trainer.max_epochs=1",
+                "--trainer.limit_train_batches=2",
+                "--trainer.limit_val_batches=1",
+                "--trainer.logger=false",
+                f"--trainer.default_root_dir={tmp / cam}",
+            ],
+            run=True,
+        )  # fmt: skip
+        (out[cam],) = (tmp / cam).rglob("last.ckpt")
+    return out
+
+
+def _chunk(policy: CheckpointPolicy, camera: str, seed: int = 3) -> np.ndarray:
+    rng = np.random.default_rng(0)
+    frame = rng.integers(0, 256, (SIZE, SIZE, 3), dtype=np.uint8)
+    policy.reset(seed)
+    qpos = np.linspace(-0.2, 0.2, 7)
+    return policy.act(Observation({camera: frame}, qpos)).actions
+
+
+def test_each_camera_of_the_composed_policy_acts_as_its_own_checkpoint(one_camera_ckpts, tmp_path):
+    path = save(compose(one_camera_ckpts), tmp_path / "composed.ckpt")
+    composed = CheckpointPolicy.from_checkpoint(path)
+    assert composed.selecting and composed.cameras == ["top", "left"]
+    assert composed.method == "resnet_per_view/diffusion_per_view/select"
+    for cam, ckpt in one_camera_ckpts.items():
+        alone = CheckpointPolicy.from_checkpoint(ckpt)
+        np.testing.assert_allclose(_chunk(composed, cam), _chunk(alone, cam), atol=1e-6)
+    # The two copies are different policies, and the fresh selector names a camera.
+    assert not np.allclose(_chunk(composed, "top"), _chunk(composed, "left"))
+    frame = np.zeros((SIZE, SIZE, 3), dtype=np.uint8)
+    assert composed.act(Observation({"top": frame}, np.zeros(7))).next_views[0] in ("top", "left")
+    assert torch.load(path, weights_only=False)["maeselect"]["composed_from"] == {
+        c: str(p) for c, p in one_camera_ckpts.items()
+    }
+
+
+def test_compose_refuses_what_does_not_fit(one_camera_ckpts):
+    top, left = one_camera_ckpts["top"], one_camera_ckpts["left"]
+    with pytest.raises(CheckpointError, match=r"give one checkpoint for each \(missing \['left'\]"):
+        compose({"top": top})
+    with pytest.raises(CheckpointError, match=r"given for camera 'top' but sees \['left'\]"):
+        compose({"top": left, "left": top})
+    with pytest.raises(CheckpointError, match="does not exist"):
+        compose({"top": top, "left": top.with_name("nothing.ckpt")})
