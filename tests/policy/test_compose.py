@@ -80,3 +80,20 @@ def test_compose_refuses_what_does_not_fit(one_camera_ckpts):
         compose({"top": left, "left": top})
     with pytest.raises(CheckpointError, match="does not exist"):
         compose({"top": top, "left": top.with_name("nothing.ckpt")})
+
+
+def test_compose_select_script_writes_the_checkpoint_or_names_the_problem(one_camera_ckpts, tmp_path, capsys):
+    import sys
+
+    sys.path.insert(0, str(ROOT / "bench"))
+    import compose_select
+
+    top, left = one_camera_ckpts["top"], one_camera_ckpts["left"]
+    out = tmp_path / "c.ckpt"
+    assert compose_select.main(["--ckpt", f"top={top}", "--ckpt", f"left={left}", "--out", str(out)]) == 0
+    assert CheckpointPolicy.from_checkpoint(out).selecting
+    assert compose_select.main(["--ckpt", f"top={top}", "--out", str(tmp_path / "d.ckpt")]) == 2
+    assert "missing ['left']" in capsys.readouterr().err and not (tmp_path / "d.ckpt").exists()
+    with pytest.raises(SystemExit):
+        compose_select.main(["--ckpt", str(top), "--out", str(out)])
+    assert "give camera=path" in capsys.readouterr().err
