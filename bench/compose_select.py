@@ -15,10 +15,11 @@ import argparse
 import sys
 from pathlib import Path
 
-import yaml
-
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+from reproduce import load_size_file  # noqa: E402
+
 from maeselect.checkpoints import CheckpointError  # noqa: E402
 from maeselect.compose import compose, save  # noqa: E402
 
@@ -38,7 +39,9 @@ def main(argv: list[str] | None = None) -> int:
         if not sep or not cam or not path:
             ap.error(f"--ckpt {item!r}: give camera=path, e.g. --ckpt top=runs/dp_top/last.ckpt")
         ckpts[cam] = path
-    sizes = (yaml.safe_load(Path(args.size).read_text()) or {}).get("selector") or {}
+    # The size file's own ``base`` chain, as reproduce.py reads it (bench/repro_cpu_16ep.yaml names
+    # no selector of its own).
+    sizes = load_size_file(Path(args.size)).get("selector") or {}
     selector = {"class_path": "maeselect.models.selector.ViewSelector", "init_args": dict(sizes)}
     try:
         out = save(compose(ckpts, selector=selector, seed=args.seed), args.out)

@@ -92,6 +92,11 @@ def test_compose_select_script_writes_the_checkpoint_or_names_the_problem(one_ca
     out = tmp_path / "c.ckpt"
     assert compose_select.main(["--ckpt", f"top={top}", "--ckpt", f"left={left}", "--out", str(out)]) == 0
     assert CheckpointPolicy.from_checkpoint(out).selecting
+    # A size file with a base gets its base's selector (bench/repro_cpu.yaml: hidden 64).
+    sixteen = ["--size", str(ROOT / "bench" / "repro_cpu_16ep.yaml")]
+    both = ["--ckpt", f"top={top}", "--ckpt", f"left={left}", "--out", str(out)]
+    assert compose_select.main([*both, *sixteen]) == 0
+    assert torch.load(out, weights_only=False)["hyper_parameters"]["selector"]["init_args"]["hidden"] == 64
     assert compose_select.main(["--ckpt", f"top={top}", "--out", str(tmp_path / "d.ckpt")]) == 2
     assert "missing ['left']" in capsys.readouterr().err and not (tmp_path / "d.ckpt").exists()
     with pytest.raises(SystemExit):
