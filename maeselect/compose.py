@@ -46,6 +46,11 @@ def _load(path: Path) -> dict:
     return ckpt
 
 
+def _normalizer_keys(ckpt: dict) -> list[str]:
+    """The normalisation statistics in a policy checkpoint's state dict."""
+    return [key for key in ckpt["state_dict"] if key.startswith("normalizer.")]
+
+
 def _moved(state: dict, camera: int) -> dict:
     """A one-camera state dict's encoder, decoder and EMA entries under per-camera copy ``camera``."""
     out = {}
@@ -100,10 +105,9 @@ def compose(ckpts: dict[str, str | Path], selector: dict | None = None, seed: in
                     f"compose: {path} differs from {first_path} in model.init_args.{key} "
                     f"({theirs.get(key)!r} against {hp.get(key)!r})"
                 )
-        for key in ("normalizer.qpos_offset", "normalizer.qpos_scale", "normalizer.action_offset",
-                    "normalizer.action_scale"):  # fmt: skip
-            a, b = ckpt["state_dict"].get(key), first["state_dict"].get(key)
-            if a is None or b is None or not torch.equal(a, b):
+        for key in _normalizer_keys(first):
+            a, b = ckpt["state_dict"].get(key), first["state_dict"][key]
+            if a is None or not torch.equal(a, b):
                 raise CheckpointError(
                     f"compose: {path} and {first_path} were trained on different data ({key} differs)"
                 )
@@ -128,9 +132,7 @@ def compose(ckpts: dict[str, str | Path], selector: dict | None = None, seed: in
         if absent:
             raise CheckpointError(f"compose: {ckpts[cam]} has weights the composed policy lacks: {absent}")
         state.update(moved)
-    for key, value in first["state_dict"].items():
-        if key.startswith("normalizer."):
-            state[key] = value
+    state.update({key: first["state_dict"][key] for key in _normalizer_keys(first)})
     module.load_state_dict(state)
     seeds = [ckpt.get("maeselect", {}).get("train_seeds") for _, ckpt in loaded.values()]
     return {

@@ -178,17 +178,18 @@ def experiment(task: str, method: str) -> dict:
         model["mae_ckpt"] = f"runs/mae/{task}/last.ckpt"
     if observation == "resnet":
         model["resnet"] = {"out_dim": 512, "spatial": "softmax" if decoder == "diffusion" else "tokens"}
+    lambda2 = 1.0 if observation.startswith("mae") else 0.0  # L_MAE only where there is an MV-MAE
     if select:
         model["selector"] = {
             "class_path": "maeselect.models.selector.ViewSelector",
             "init_args": {"hidden": 256, "depth": 2, "heads": 4},
         }
-        model.update(lambda1=2.0, lambda2=1.0 if observation.startswith("mae") else 0.0, stage_two_at=0.5)
+        model.update(lambda1=2.0, lambda2=lambda2, stage_two_at=0.5)
         if method == "dp_select":
             model.update(DP_SELECT)
     else:
         model["views"] = list(t["cameras"])
-        model["lambda2"] = 1.0 if observation.startswith("mae") else 0.0
+        model["lambda2"] = lambda2
     return {
         "seed_everything": 0,
         "trainer": trainer(task, method, t["epochs"]),

@@ -273,23 +273,19 @@ def build_observation(
         if context_cache:
             raise ValueError("model.init_args.context_cache is for MV-MAE observations, not resnet")
         encoder = ResNetObservation(cameras, image_size, state_dim, resnet=resnet)
-        if per_view:
-            from maeselect.models.per_view_observation import PerViewObservation
-
-            return PerViewObservation(encoder, cameras)
-        return encoder
-    if context_cache and kind != "mae_context":
+    elif context_cache and kind != "mae_context":
         raise ValueError(f"model.init_args.context_cache is for observation: mae_context, not {kind}")
-    if kind == "mae_context":
-        context = MAEContext(
+    elif kind == "mae_context":
+        encoder = MAEContext(
             cameras, image_size, state_dim, mae_ckpt=mae_ckpt, mvmae=mvmae, freeze=freeze_mae,
             cache=context_cache, mark_visible=mark_visible,
         )
-        if per_view:
-            from maeselect.models.per_view_observation import PerViewObservation
+    else:
+        return OBSERVATIONS[kind](
+            cameras, image_size, state_dim, mae_ckpt=mae_ckpt, mvmae=mvmae, freeze=freeze_mae
+        )
+    if not per_view:
+        return encoder
+    from maeselect.models.per_view_observation import PerViewObservation
 
-            return PerViewObservation(context, cameras)
-        return context
-    return OBSERVATIONS[kind](
-        cameras, image_size, state_dim, mae_ckpt=mae_ckpt, mvmae=mvmae, freeze=freeze_mae
-    )
+    return PerViewObservation(encoder, cameras)
