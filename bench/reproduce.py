@@ -26,7 +26,10 @@ rows load one MV-MAE pretrained on the same demonstrations (stage 0, ``configs/m
 plus ``configs/mae/cpu.yaml`` plus the pretraining part of the same file).
 
 Results go to ``bench/results/repro_<task>.json`` after every row (atomically), so an interrupted
-run resumes where it stopped; a row whose settings changed is run again. A row whose fit was
+run resumes where it stopped; a row whose settings changed is run again, and so is an MAE row
+trained on another MV-MAE than the task's checkpoint on disk (pretraining is not bitwise repeatable
+across machines, and one table's MAE rows must share one MV-MAE; the report flags such a row until
+then). A row whose fit was
 interrupted goes on from its last finished epoch (``last.ckpt``; the row's record lists the parts
 under ``resumed``), unless ``--fresh``. Calls with other ``--rows``
 of the same task may run side by side (one collects and pretrains while the others wait; none
@@ -435,6 +438,20 @@ def give_rows_own_settings(results: dict) -> bool:
     return changed
 
 
+def current_mae(mae: dict | None) -> str | None:
+    """The SHA-256 prefix of the task's MV-MAE checkpoint as it is on disk now (None before stage 0
+    ran on this machine). Read from the file, not the record: a machine that pretrained again may
+    have written other weights to the same path."""
+    ckpt = Path(mae["ckpt"]) if mae and mae.get("ckpt") else None
+    return file_sha256(ckpt) if ckpt is not None and ckpt.exists() else None
+
+
+def on_other_mae(r: dict, mae_sha: str | None) -> bool:
+    """Whether stored row ``r`` was trained on another MV-MAE than ``mae_sha`` (the task's now).
+    Pretraining is not bitwise repeatable across machines, so one table's MAE rows must share it."""
+    return bool(mae_sha and r.get("mae_ckpt_sha256") and r["mae_ckpt_sha256"] != mae_sha)
+
+
 def row_is_current(r: dict, s: dict) -> bool:
     """Whether stored row ``r`` was run with the parts of size ``s`` it depends on."""
     return r.get("settings") == row_settings(
@@ -618,7 +635,7 @@ def pretrain(task: str, work: Path, s: dict, threads: int) -> dict:
     want = digest(s["mae"])
     done = json.loads(record.read_text()) if record.exists() else {}
     if done.get("settings") == want and ckpt.exists():
-        return done
+        return {**done, "ckpt_sha256": file_sha256(ckpt)}  # records from before the digest was kept
     overlay = overlay_file(work, "mae_size", s["mae"])
     logs = work / "runs" / "mae_logs"
     for stale in (ckpt.parent, logs):  # a stale or half-finished stage 0: Lightning would version its files
@@ -644,7 +661,7 @@ def pretrain(task: str, work: Path, s: dict, threads: int) -> dict:
         work,
         threads,
     )
-    out = {"settings": want, "ckpt": str(ckpt), "train_wall_s": round(t, 1)}
+    out = {"settings": want, "ckpt": str(ckpt), "ckpt_sha256": file_sha256(ckpt), "train_wall_s": round(t, 1)}
     grids = sorted(logs.rglob("reconstruction_epoch*.png"))  # epoch-numbered: the last is the final MV-MAE's
     if grids:
         out["reconstruction_png"] = publish(grids[-1], f"repro_{task}_mae_reconstruction.png")
@@ -1014,7 +1031,13 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
     def wanted(r: Row) -> str:
         return row_settings(r.method, r.views, s, r.args, epochs.get(r.key))
 
-    todo = [r for r in rows if results["rows"].get(r.key, {}).get("settings") != wanted(r)]
+    mae_now = current_mae(results.get("mae"))
+    stale_mae = [r.key for r in rows if uses_mae(r) and on_other_mae(results["rows"].get(r.key, {}), mae_now)]
+    if stale_mae:
+        print(f"{task}: the MV-MAE is now {mae_now}; run again on it: {', '.join(stale_mae)}", flush=True)
+    todo = [
+        r for r in rows if results["rows"].get(r.key, {}).get("settings") != wanted(r) or r.key in stale_mae
+    ]
     for r in list(todo):  # a budget that gives a row its reference's epochs: that run is the row
         ref = refs.get(r.key)
         if ref is not None and ref["epochs"] == epochs[r.key]:
@@ -1062,18 +1085,24 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
         with lock:
             print(text, flush=True)
 
+    finished: list[str] = []  # rows of ``todo`` done so far
+
     def one(r: Row) -> None:
         t0 = time.perf_counter()
         say(f"  start {r.key}")
+        mae = results.get("mae") if uses_mae(r) else None
+        # An interrupted fit goes on only on the MV-MAE it started from.
+        attempt = wanted(r) + (f"+mae:{mae['ckpt_sha256']}" if mae else "")
         res = run_row(
-            task, r, work, s, results.get("mae"), threads, epochs.get(r.key), wanted(r), resume=not fresh
+            task, r, work, s, results.get("mae"), threads, epochs.get(r.key), attempt, resume=not fresh
         )
         res["settings"] = wanted(r)
         with lock:
             results["rows"][r.key] = res
             mine.add(r.key)
             save_results(path, results, mine)
-        done = sum(results["rows"].get(x.key, {}).get("settings") == wanted(x) for x in todo)
+            finished.append(r.key)
+            done = len(finished)
         # wall time per finished row (rows side by side included) times the rows left
         left = (time.perf_counter() - t_start) / done * (len(todo) - done)
         evals = res.get("view_evals") or {"": res}  # a view-agnostic row: each camera's score
@@ -1253,7 +1282,8 @@ def benchmarks_md(
         if d.get("mae"):
             out += [
                 "MV-MAE pretraining (stage 0, shared by every MAE row): "
-                f"{d['mae']['train_wall_s'] / 60:.1f} min.",
+                f"{d['mae']['train_wall_s'] / 60:.1f} min"
+                + (f", checkpoint sha256 {sha[:8]}." if (sha := d["mae"].get("ckpt_sha256")) else "."),
                 "",
             ]
             if (grid := picture(f"repro_{d['task']}_mae_reconstruction.png")) is not None:
@@ -1267,6 +1297,9 @@ def benchmarks_md(
             stages = ", ".join(f"{k} {v:.0%}" for k, v in r["stage_fractions"].items())
             if not row_is_current(r, d["size"]):
                 stages += " (other settings: not in the tables above)"
+            elif on_other_mae(r, (d.get("mae") or {}).get("ckpt_sha256")):
+                ours, task_mae = r["mae_ckpt_sha256"][:8], d["mae"]["ckpt_sha256"][:8]
+                stages += f" (on MV-MAE {ours}, not the task's {task_mae})"
             l1 = r.get("val_action_l1")
             out.append(
                 f"| `{key}` | {pct(r)} | {stages} | {'-' if l1 is None else f'{l1:.4f}'} | "

@@ -57,7 +57,7 @@ def run(toy: Path, *args: str) -> dict:
     return json.loads((toy / "results" / "repro_pick_up_cup.json").read_text())
 
 
-def test_rows_train_evaluate_resume_and_report(toy):
+def test_rows_train_evaluate_resume_and_report(toy, capsys):
     res = run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")
     rows = res["rows"]
     assert set(rows) == {"dp_front", "mae_select"} and res["cameras"] == ["front", "wrist"]
@@ -120,6 +120,23 @@ def test_rows_train_evaluate_resume_and_report(toy):
             assert not reproduce.row_is_current(r, stored["size"])
         path.write_text(json.dumps(stored))
         assert run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")["rows"] == rows
+
+    # Pretraining is not bitwise repeatable across machines: a row trained on another MV-MAE than
+    # the task's now is flagged in the report, and the next call that names it trains it again on
+    # this one. The ResNet row is kept.
+    mae_sha = res["mae"]["ckpt_sha256"]
+    assert mae_sha == reproduce.file_sha256(Path(res["mae"]["ckpt"])) == rows["mae_select"]["mae_ckpt_sha256"]
+    stored = json.loads(path.read_text())
+    stored["rows"]["mae_select"]["mae_ckpt_sha256"] = "0" * 16
+    path.write_text(json.dumps(stored))
+    assert reproduce.main(["--report", "--benchmarks", str(toy / "B.md")]) == 0
+    md = (toy / "B.md").read_text()
+    assert f"(on MV-MAE 00000000, not the task's {mae_sha[:8]})" in md and f"sha256 {mae_sha[:8]}." in md
+    capsys.readouterr()
+    rerun = run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")["rows"]
+    assert f"the MV-MAE is now {mae_sha}; run again on it: mae_select\n" in capsys.readouterr().out
+    assert rerun["mae_select"]["mae_ckpt_sha256"] == mae_sha and rerun["dp_front"] == rows["dp_front"]
+    assert "on MV-MAE" not in (toy / "B.md").read_text()
 
     # A changed size reruns the rows it touches.
     TOY2 = json.loads(json.dumps(TOY))
@@ -427,8 +444,21 @@ def test_another_camera_pair_has_its_own_demonstrations_rows_and_results(toy):
     """A size file's ``cameras`` trains every row on that pair, from demonstrations recorded with
     it, in a folder of its own; a results file of another pair is not mixed with it."""
     reproduce.SIZE_FILE.write_text(yaml.safe_dump(TOY | {"cameras": ["top", "wrist"]}))
-    assert reproduce.main(["--task", "box_in_bin", "--rows", "dp_wrist", "--work", str(toy / "work"),
-                           "--benchmarks", str(toy / "B.md")]) == 0
+    assert (
+        reproduce.main(
+            [
+                "--task",
+                "box_in_bin",
+                "--rows",
+                "dp_wrist",
+                "--work",
+                str(toy / "work"),
+                "--benchmarks",
+                str(toy / "B.md"),
+            ]
+        )
+        == 0
+    )
     stored = json.loads((toy / "results" / "repro_box_in_bin.json").read_text())
     assert stored["cameras"] == ["top", "wrist"]
     row = stored["rows"]["dp_wrist"]
