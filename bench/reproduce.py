@@ -52,7 +52,9 @@ in the budget takes the times per epoch from another task's equal-epoch rows ins
 row's epoch is the same work (same settings and steps per epoch; checked). A row whose epochs
 come out equal to its reference row's is that row, reused. ``subdir`` keeps such runs apart from the
 equal-epoch ones (``repro/<task>/<subdir>/runs/<row>``; the demonstrations and the MV-MAE are
-shared). BENCHMARKS.md shows every budget folder under the report's results folder as its own table:
+shared). BENCHMARKS.md shows every subfolder of the report's results folder as its own tables (a
+budget folder as an equal wall-clock table, any other, e.g. ``bench/results/epochs16``, as the same
+rows at its size):
 
     .venv/bin/python bench/reproduce.py --task box_in_bin_disturbance --tables table1,selection \
         --size bench/repro_cpu_wallclock.yaml --results bench/results/wallclock
@@ -1226,8 +1228,44 @@ def budget_md(budgets: list[dict]) -> list[str]:
     return out
 
 
+def sized_md(sized: list[tuple[str, dict]]) -> list[str]:
+    """The tables of each results subfolder without a budget: the same rows at another size (more
+    epochs, another MV-MAE), one section per (folder, task) with its runs and MV-MAE."""
+    out = []
+    for folder, d in sized:
+        epochs = d["size"]["policy"]["trainer"]["max_epochs"]
+        mae = (d.get("mae") or {}).get("ckpt_sha256")
+        out += [
+            f"## {d['task']}: {epochs} epochs a row (`bench/results/{folder}/`)",
+            "",
+            f"Size file `bench/{d['size_file']}`; the same demonstrations and evaluation seeds as every "
+            f"table of this task. Each row's command is in its record in `bench/results/{folder}/"
+            f"repro_{d['task']}.json`."
+            + (f" The task's MV-MAE: checkpoint sha256 {mae[:8]}." if mae else ""),
+            "",
+        ]
+        for table in ("table1", "selection"):
+            lines = table_md(table, [d])
+            if lines:
+                out += [*lines, "", *table_md(table, [d], cell=stages_cell), ""]
+        out += ["| row | success | train min | MV-MAE | commit |", "|---|---|---|---|---|"]
+        for key, r in d["rows"].items():
+            note = "" if row_is_current(r, d["size"]) else " (other settings: not in the tables above)"
+            sha = r.get("mae_ckpt_sha256", "")[:8]
+            if on_other_mae(r, mae):
+                note += f" (on MV-MAE {sha}, not the task's {mae[:8]})"
+            out.append(
+                f"| `{key}` | {pct(r)}{note} | {r['train_wall_s'] / 60:.1f} | {sha or '-'} | {r['commit']} |"
+            )
+        out.append("")
+    return out
+
+
 def benchmarks_md(
-    results: list[dict], charts: dict[str, Path | None], budgets: list[dict] | None = None
+    results: list[dict],
+    charts: dict[str, Path | None],
+    budgets: list[dict] | None = None,
+    sized: list[tuple[str, dict]] | None = None,
 ) -> str:
     """The Markdown of every results file (``charts``: task -> its stages chart, drawn beforehand;
     ``budgets``: equal-wall-clock results files, each its own table)."""
@@ -1265,6 +1303,7 @@ def benchmarks_md(
             out += [f"Stages reached, % of the episodes ({order}; the last is success):", ""]
             out += [*table_md(table, results, cell=stages_cell), ""]
     out += budget_md(budgets or [])
+    out += sized_md(sized or [])
     peers = ROOT / "bench" / "BENCHMARKS_peers.md"  # LeRobot's own ACT and DP (bench/peers/lerobot)
     if peers.exists():
         out += [peers.read_text().rstrip(), ""]
@@ -1427,19 +1466,23 @@ def views_png(d: dict) -> Path | None:
 
 
 def write_benchmarks(path: Path) -> Path:
-    """BENCHMARKS.md from the results in RESULTS, with the wall-clock budget results of its subfolders."""
+    """BENCHMARKS.md from the results in RESULTS, with the tables of each of its subfolders."""
     folder = RESULTS
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")  # two calls ending together: two names
     results = [json.loads(p.read_text()) for p in sorted(folder.glob("repro_*.json"))]
     results = [d for d in results if d.get("rows")]
-    budgets = [json.loads(p.read_text()) for p in sorted(folder.glob("*/repro_*.json"))]
-    budgets = [d for d in budgets if d.get("rows") and d.get("size", {}).get("budget")]
+    subs = [(p.parent.name, json.loads(p.read_text())) for p in sorted(folder.glob("*/repro_*.json"))]
+    subs = [(name, d) for name, d in subs if d.get("rows")]
+    for _, d in subs:
+        give_rows_own_settings(d)
+    budgets = [d for _, d in subs if d.get("size", {}).get("budget")]
+    sized = [(name, d) for name, d in subs if not d.get("size", {}).get("budget")]
     for d in results:
         give_rows_own_settings(d)
     charts = {d["task"]: stages_png(d) for d in results}
     for d in results:
         views_png(d)
-    tmp.write_text(benchmarks_md(results, charts, budgets))
+    tmp.write_text(benchmarks_md(results, charts, budgets, sized))
     os.replace(tmp, path)
     return path
 
@@ -1459,7 +1502,7 @@ def main(argv: list[str] | None = None) -> int:
         "--results",
         default=None,
         help="folder of this call's results (default bench/results); BENCHMARKS.md is still built from "
-        "bench/results, with the budget tables of its subfolders",
+        "bench/results, with the tables of its subfolders",
     )
     a = ap.parse_args(argv)
     report_from = RESULTS  # the report reads the main results (a --results folder is one of its parts)

@@ -440,6 +440,32 @@ def test_equal_wall_clock_budget_reuses_trains_and_reports(toy):
         call("dp_front")
 
 
+def test_a_results_folder_of_another_size_gets_its_own_tables(toy):
+    """Rows of another equal-epoch size (here 3 epochs) in a subfolder of the results get their own
+    generated tables in BENCHMARKS.md, beside the main ones, so no hand-typed table stands for them."""
+    more = toy / "more.yaml"
+    more.write_text(
+        yaml.safe_dump({"base": "size.yaml", "policy": {"trainer": {"max_epochs": 3}}, "subdir": "more"})
+    )
+    args = ["--work", str(toy / "work"), "--benchmarks", str(toy / "B.md"), "--task", "pick_up_cup"]
+    assert (
+        reproduce.main(
+            [*args, "--rows", "dp_front", "--size", str(more), "--results", str(toy / "results" / "more")]
+        )
+        == 0
+    )
+    row = json.loads((toy / "results" / "more" / "repro_pick_up_cup.json").read_text())["rows"]["dp_front"]
+    assert row["epochs"] == 3 and row["steps"] == 6
+    md = (toy / "B.md").read_text()
+    section = md[md.index("## pick_up_cup: 3 epochs a row (`bench/results/more/`)") :]
+    assert f"| Diffusion Policy | {reproduce.pct(row)} |" in section
+    assert (
+        f"| `dp_front` | {reproduce.pct(row)} | {row['train_wall_s'] / 60:.1f} | - | {row['commit']} |"
+        in section
+    )
+    assert "## pick_up_cup: equal training wall-clock" not in md  # no budget, so no budget table
+
+
 def test_another_camera_pair_has_its_own_demonstrations_rows_and_results(toy):
     """A size file's ``cameras`` trains every row on that pair, from demonstrations recorded with
     it, in a folder of its own; a results file of another pair is not mixed with it."""
