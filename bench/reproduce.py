@@ -776,15 +776,18 @@ def val_l1_fields(run_dir: Path) -> dict:
 ATTEMPT = "attempt.json"  # in a row's run folder while it trains: what a resumed fit continues
 
 
-def resumable(run_dir: Path, settings: str) -> tuple[Path, dict] | None:
+def resumable(run_dir: Path, settings: str, mae_sha: str | None = None) -> tuple[Path, dict] | None:
     """The ``last.ckpt`` and attempt record of an interrupted fit of ``run_dir`` with these
-    ``settings``, or None (no record, other settings, or no single checkpoint to go on from)."""
+    ``settings`` (and, for an MAE row, the MV-MAE ``mae_sha``), or None (no record, other settings,
+    another MV-MAE, or no single checkpoint to go on from). A record that names no MV-MAE was
+    written before they were recorded, on this machine: it is gone on from."""
     record = run_dir / ATTEMPT
     found = sorted(run_dir.rglob("last.ckpt"))
     if not record.exists() or len(found) != 1:
         return None
     attempt = json.loads(record.read_text())
-    return (found[0], attempt) if attempt.get("settings") == settings else None
+    same = attempt.get("settings") == settings and attempt.get("mae") in (None, mae_sha)
+    return (found[0], attempt) if same else None
 
 
 def merge_metrics(log_dir: Path, parts: list[dict]) -> None:
@@ -835,12 +838,13 @@ def run_row(
     then records each resumed part under ``resumed``."""
     home = home_of(work, s)
     run_dir = home / "runs" / row.key
-    interrupted = resumable(run_dir, settings) if resume and settings else None
+    mae_sha = mae.get("ckpt_sha256") if mae and uses_mae(row) else None
+    interrupted = resumable(run_dir, settings, mae_sha) if resume and settings else None
     last: Path | None = None  # the checkpoint this fit goes on from
     if interrupted is None:
         if run_dir.exists():  # another row's settings, or nothing to go on from: start over
             shutil.rmtree(run_dir)
-        attempt = {"settings": settings, "commit": commit(), "parts": []}
+        attempt = {"settings": settings, "mae": mae_sha, "commit": commit(), "parts": []}
     else:
         last, attempt = interrupted
         log = last.parent.parent / "metrics.csv"
@@ -1092,11 +1096,8 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
     def one(r: Row) -> None:
         t0 = time.perf_counter()
         say(f"  start {r.key}")
-        mae = results.get("mae") if uses_mae(r) else None
-        # An interrupted fit goes on only on the MV-MAE it started from.
-        attempt = wanted(r) + (f"+mae:{mae['ckpt_sha256']}" if mae else "")
         res = run_row(
-            task, r, work, s, results.get("mae"), threads, epochs.get(r.key), attempt, resume=not fresh
+            task, r, work, s, results.get("mae"), threads, epochs.get(r.key), wanted(r), resume=not fresh
         )
         res["settings"] = wanted(r)
         with lock:

@@ -234,6 +234,14 @@ def test_an_interrupted_row_goes_on_from_its_last_epoch(toy, monkeypatch):
     # An attempt of other settings is not gone on from: a changed size starts the row over.
     (run_dir / reproduce.ATTEMPT).write_text(json.dumps({"settings": "other", "parts": []}))
     assert reproduce.resumable(run_dir, row["settings"]) is None
+    # Nor is one that started on another MV-MAE; one that names none (older records) is.
+    mae = row["mae_ckpt_sha256"]
+    (run_dir / reproduce.ATTEMPT).write_text(json.dumps({"settings": row["settings"], "mae": "0" * 16}))
+    assert reproduce.resumable(run_dir, row["settings"], mae) is None
+    (run_dir / reproduce.ATTEMPT).write_text(json.dumps({"settings": row["settings"], "mae": mae}))
+    assert reproduce.resumable(run_dir, row["settings"], mae) is not None
+    (run_dir / reproduce.ATTEMPT).write_text(json.dumps({"settings": row["settings"]}))
+    assert reproduce.resumable(run_dir, row["settings"], mae) is not None
 
 
 def test_bad_task_and_rows_name_the_choices(toy):
