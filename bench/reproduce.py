@@ -627,17 +627,54 @@ def collect(task: str, work: Path, s: dict, threads: int) -> dict:
         work,
         threads,
     )
-    return {"data_dir": str(data), "collect_wall_s": round(t, 1), "already_present": present}
+    return {
+        "data_dir": str(data),
+        "collect_wall_s": round(t, 1),
+        "already_present": present,
+        "data_sha256": data_digest(data, s["episodes"]),
+    }
 
 
-def pretrain(task: str, work: Path, s: dict, threads: int) -> dict:
-    """Stage 0 on the same demonstrations: the MV-MAE every MAE row loads."""
+def data_digest(data: Path, episodes: int) -> str:
+    """SHA-256 prefix of the first ``episodes`` demonstrations' arrays (actions, states, images), in
+    order: whether two machines collected the same demonstrations (MuJoCo is deterministic on one
+    machine, not always across them)."""
+    import h5py
+
+    h = hashlib.sha256()
+    for i in range(episodes):
+        with h5py.File(data / f"episode_{i:06d}.hdf5", "r") as f:
+            for key in sorted(_arrays(f)):
+                h.update(key.encode())
+                h.update(f[key][()].tobytes())
+    return h.hexdigest()[:16]
+
+
+def _arrays(group, prefix: str = "") -> list[str]:
+    """The paths of every dataset under an HDF5 group."""
+    out = []
+    for name, item in group.items():
+        path = f"{prefix}{name}"
+        out += _arrays(item, f"{path}/") if hasattr(item, "items") else [path]
+    return out
+
+
+def pretrain(
+    task: str, work: Path, s: dict, threads: int, given: Path | None = None, data_sha: str = ""
+) -> dict:
+    """Stage 0 on the same demonstrations: the MV-MAE every MAE row loads. ``given``: a checkpoint
+    exported by ``--export-mae`` (from another machine) to use instead of pretraining here."""
     ckpt = work / "runs" / "mae" / task / "last.ckpt"  # the config's dirpath, relative to ``work``
     record = work / "logs" / "mae.json"
     want = digest(s["mae"])
+    if given is not None:
+        return install_mae(given, ckpt, record, want, data_sha)
     done = json.loads(record.read_text()) if record.exists() else {}
     if done.get("settings") == want and ckpt.exists():
-        return {**done, "ckpt_sha256": file_sha256(ckpt)}  # records from before the digest was kept
+        # Records from before these digests were kept: stage 0 ran here, on the demonstrations here.
+        done = {**done, "ckpt_sha256": file_sha256(ckpt), "data_sha256": done.get("data_sha256") or data_sha}
+        atomic_json(record, done)
+        return done
     overlay = overlay_file(work, "mae_size", s["mae"])
     logs = work / "runs" / "mae_logs"
     for stale in (ckpt.parent, logs):  # a stale or half-finished stage 0: Lightning would version its files
@@ -663,12 +700,70 @@ def pretrain(task: str, work: Path, s: dict, threads: int) -> dict:
         work,
         threads,
     )
-    out = {"settings": want, "ckpt": str(ckpt), "ckpt_sha256": file_sha256(ckpt), "train_wall_s": round(t, 1)}
+    out = {
+        "settings": want,
+        "ckpt": str(ckpt),
+        "ckpt_sha256": file_sha256(ckpt),
+        "data_sha256": data_sha,
+        "train_wall_s": round(t, 1),
+    }
     grids = sorted(logs.rglob("reconstruction_epoch*.png"))  # epoch-numbered: the last is the final MV-MAE's
     if grids:
         out["reconstruction_png"] = publish(grids[-1], f"repro_{task}_mae_reconstruction.png")
     record.write_text(json.dumps(out))
     return out
+
+
+def install_mae(given: Path, ckpt: Path, record: Path, want: str, data_sha: str) -> dict:
+    """Make ``given`` (a ``--export-mae`` checkpoint, with its ``.json`` beside it) this task's
+    MV-MAE, after checking it was pretrained with this size's settings on these demonstrations."""
+    meta_file = given.with_suffix(".json")
+    if not given.is_file() or not meta_file.is_file():
+        raise SystemExit(
+            f"reproduce: --mae-ckpt {given}: needs the file and {meta_file.name} beside it (--export-mae)"
+        )
+    meta = json.loads(meta_file.read_text())
+    if meta.get("settings") != want:
+        raise SystemExit(
+            f"reproduce: --mae-ckpt {given} was pretrained with MV-MAE settings {meta.get('settings')}, "
+            f"this size file's are {want}: pretrain here instead (leave out --mae-ckpt)"
+        )
+    if meta.get("data_sha256") != data_sha:
+        raise SystemExit(
+            f"reproduce: --mae-ckpt {given} was pretrained on demonstrations {meta.get('data_sha256')}, "
+            f"these are {data_sha} (collected on another machine?): pretrain here instead"
+        )
+    if file_sha256(given) != meta.get("ckpt_sha256"):
+        raise SystemExit(f"reproduce: --mae-ckpt {given}: its sha256 is not the one {meta_file.name} records")
+    ckpt.parent.mkdir(parents=True, exist_ok=True)
+    tmp = ckpt.with_name(f"{ckpt.name}.{os.getpid()}.tmp")
+    shutil.copyfile(given, tmp)
+    os.replace(tmp, ckpt)
+    out = {**meta, "ckpt": str(ckpt), "imported_from": str(given)}
+    atomic_json(record, out)
+    return out
+
+
+def export_mae(work: Path, out: Path) -> None:
+    """Write this task's MV-MAE to ``out`` and its record (settings, demonstrations, sha256) to
+    ``out`` with ``.json``, so that another machine's rows can load the same weights (--mae-ckpt)."""
+    record = work / "logs" / "mae.json"
+    if not record.exists():
+        raise SystemExit(f"reproduce: --export-mae: no MV-MAE in {work} yet (run an MAE row first)")
+    meta = json.loads(record.read_text())
+    ckpt = Path(meta["ckpt"])
+    sha = file_sha256(ckpt)
+    if not meta.get("data_sha256"):
+        raise SystemExit(
+            f"reproduce: --export-mae: {record} names no demonstrations (pretrained by older code)"
+        )
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f"{out.name}.{os.getpid()}.tmp")
+    shutil.copyfile(ckpt, tmp)
+    os.replace(tmp, out)
+    keep = ("settings", "data_sha256", "train_wall_s")
+    atomic_json(out.with_suffix(".json"), {**{k: meta[k] for k in keep if k in meta}, "ckpt_sha256": sha})
+    print(f"wrote {out} (sha256 {sha[:8]}) and {out.with_suffix('.json').name}")
 
 
 def publish(src: Path, name: str) -> str:
@@ -987,7 +1082,14 @@ def save_results(path: Path, results: dict, mine: set[str]) -> None:
         atomic_json(path, results)
 
 
-def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | None, fresh: bool) -> Path:
+def reproduce(
+    task: str,
+    tables: list[str],
+    work_root: Path,
+    only: list[str] | None,
+    fresh: bool,
+    mae_from: Path | None = None,
+) -> Path:
     s = size(task)
     p = plan(task, tables, size_cameras(task, s))
     rows = [r for r in p.rows if not only or r.key in only]
@@ -1037,7 +1139,7 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
     def wanted(r: Row) -> str:
         return row_settings(r.method, r.views, s, r.args, epochs.get(r.key))
 
-    mae_now = current_mae(results.get("mae"))
+    mae_now = file_sha256(mae_from) if mae_from and mae_from.is_file() else current_mae(results.get("mae"))
     stale_mae = [r.key for r in rows if uses_mae(r) and on_other_mae(results["rows"].get(r.key, {}), mae_now)]
     if stale_mae:
         print(f"{task}: the MV-MAE is now {mae_now}; run again on it: {', '.join(stale_mae)}", flush=True)
@@ -1079,7 +1181,7 @@ def reproduce(task: str, tables: list[str], work_root: Path, only: list[str] | N
             if not (got["already_present"] and results.get("collect", {}).get("data_dir") == got["data_dir"]):
                 results["collect"] = got
             if any(uses_mae(r) for r in todo):
-                results["mae"] = pretrain(task, work, s, threads * jobs)
+                results["mae"] = pretrain(task, work, s, threads * jobs, mae_from, got["data_sha256"])
             save_results(path, results, mine)
     elif mine:
         save_results(path, results, mine)
@@ -1505,6 +1607,15 @@ def main(argv: list[str] | None = None) -> int:
         help="folder of this call's results (default bench/results); BENCHMARKS.md is still built from "
         "bench/results, with the tables of its subfolders",
     )
+    ap.add_argument(
+        "--mae-ckpt",
+        default=None,
+        help="use this MV-MAE (written by --export-mae, on any machine) instead of pretraining here, so "
+        "that rows trained on several machines share one MV-MAE",
+    )
+    ap.add_argument(
+        "--export-mae", default=None, help="write the task's MV-MAE (and its .json) to this file, then stop"
+    )
     a = ap.parse_args(argv)
     report_from = RESULTS  # the report reads the main results (a --results folder is one of its parts)
     size_from = SIZE_FILE
@@ -1519,8 +1630,16 @@ def main(argv: list[str] | None = None) -> int:
         if not a.report:
             if not a.task:
                 ap.error("--task is required (or --report)")
+            if a.export_mae:
+                export_mae(work_of(Path(a.work), a.task, size(a.task)), Path(a.export_mae))
+                return 0
             path = reproduce(
-                a.task, a.tables.split(","), Path(a.work), a.rows.split(",") if a.rows else None, a.fresh
+                a.task,
+                a.tables.split(","),
+                Path(a.work),
+                a.rows.split(",") if a.rows else None,
+                a.fresh,
+                Path(a.mae_ckpt).resolve() if a.mae_ckpt else None,
             )
             print(f"results: {path}")
     finally:  # an error must not leave the next in-process call with this call's folder and size

@@ -138,6 +138,29 @@ def test_rows_train_evaluate_resume_and_report(toy, capsys):
     assert rerun["mae_select"]["mae_ckpt_sha256"] == mae_sha and rerun["dp_front"] == rows["dp_front"]
     assert "on MV-MAE" not in (toy / "B.md").read_text()
 
+    # The MV-MAE travels to another machine (here another work folder, which collects the same
+    # demonstrations): its rows load those weights instead of pretraining anew.
+    exported = toy / "mvmae" / "pick_up_cup.ckpt"
+    base = ["--task", "pick_up_cup", "--benchmarks", str(toy / "B.md")]
+    assert reproduce.main(["--work", str(toy / "work"), *base, "--export-mae", str(exported)]) == 0
+    meta = json.loads(exported.with_suffix(".json").read_text())
+    assert meta["ckpt_sha256"] == mae_sha == reproduce.file_sha256(exported)
+    assert meta["data_sha256"] == res["collect"]["data_sha256"] and meta["settings"] == res["mae"]["settings"]
+    elsewhere = ["--work", str(toy / "work2"), *base, "--mae-ckpt", str(exported)]
+    assert reproduce.main([*elsewhere, "--rows", "mae_diffusion_front"]) == 0
+    moved = json.loads(path.read_text())
+    assert moved["mae"]["imported_from"] == str(exported) and moved["mae"]["ckpt_sha256"] == mae_sha
+    assert moved["rows"]["mae_diffusion_front"]["mae_ckpt_sha256"] == mae_sha
+    assert not (toy / "work2" / "pick_up_cup" / "runs" / "mae_logs").exists()  # no stage 0 ran there
+    # One pretrained with other settings, or on other demonstrations, is refused by name.
+    for key, match in (("settings", "MV-MAE settings"), ("data_sha256", "demonstrations")):
+        exported.with_suffix(".json").write_text(json.dumps({**meta, key: "other"}))
+        with pytest.raises(SystemExit, match=f"--mae-ckpt .*pick_up_cup.ckpt.*{match}"):
+            reproduce.main([*elsewhere, "--rows", "mae_diffusion_wrist"])
+    del moved["rows"]["mae_diffusion_front"]
+    moved["mae"], moved["collect"] = res["mae"], res["collect"]  # back to the first work folder
+    path.write_text(json.dumps(moved))
+
     # A changed size reruns the rows it touches.
     TOY2 = json.loads(json.dumps(TOY))
     TOY2["eval"]["episodes"] = 3
