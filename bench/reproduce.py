@@ -1338,11 +1338,13 @@ def sized_md(sized: list[tuple[str, dict]]) -> list[str]:
     for folder, d in sized:
         epochs = d["size"]["policy"]["trainer"]["max_epochs"]
         mae = (d.get("mae") or {}).get("ckpt_sha256")
+        pair = f", cameras {' and '.join(d['size']['cameras'])}" if d["size"].get("cameras") else ""
         out += [
-            f"## {d['task']}: {epochs} epochs a row (`bench/results/{folder}/`)",
+            f"## {d['task']}: {epochs} epochs a row{pair} (`bench/results/{folder}/`)",
             "",
-            f"Size file `bench/{d['size_file']}`; the same demonstrations and evaluation seeds as every "
-            f"table of this task. Each row's command is in its record in `bench/results/{folder}/"
+            f"Size file `bench/{d['size_file']}`; demonstrations from the same seeds, and the same "
+            f"evaluation seeds, as every table of this task. Each row's command is in its record in "
+            f"`bench/results/{folder}/"
             f"repro_{d['task']}.json`."
             + (f" The task's MV-MAE: checkpoint sha256 {mae[:8]}." if mae else ""),
             "",
