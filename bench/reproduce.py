@@ -454,6 +454,17 @@ def on_other_mae(r: dict, mae_sha: str | None) -> bool:
     return bool(mae_sha and r.get("mae_ckpt_sha256") and r["mae_ckpt_sha256"] != mae_sha)
 
 
+def stale_note(r: dict, d: dict) -> str:
+    """What a runs table says after stored row ``r`` of results ``d`` that does not belong in its
+    tables: run with other settings, or on another MV-MAE than the task's ("" if neither)."""
+    if not row_is_current(r, d["size"]):
+        return " (other settings: not in the tables above)"
+    mae = (d.get("mae") or {}).get("ckpt_sha256")
+    if on_other_mae(r, mae):
+        return f" (on MV-MAE {r['mae_ckpt_sha256'][:8]}, not the task's {mae[:8]})"
+    return ""
+
+
 def row_is_current(r: dict, s: dict) -> bool:
     """Whether stored row ``r`` was run with the parts of size ``s`` it depends on."""
     return r.get("settings") == row_settings(
@@ -644,19 +655,17 @@ def data_digest(data: Path, episodes: int) -> str:
     h = hashlib.sha256()
     for i in range(episodes):
         with h5py.File(data / f"episode_{i:06d}.hdf5", "r") as f:
-            for key in sorted(_arrays(f)):
+            for key in sorted(_datasets(f)):
                 h.update(key.encode())
                 h.update(f[key][()].tobytes())
     return h.hexdigest()[:16]
 
 
-def _arrays(group, prefix: str = "") -> list[str]:
-    """The paths of every dataset under an HDF5 group."""
-    out = []
-    for name, item in group.items():
-        path = f"{prefix}{name}"
-        out += _arrays(item, f"{path}/") if hasattr(item, "items") else [path]
-    return out
+def _datasets(f) -> list[str]:
+    """The path of every dataset in an open HDF5 file."""
+    names: list[str] = []
+    f.visititems(lambda name, obj: names.append(name) if hasattr(obj, "dtype") else None)
+    return names
 
 
 def pretrain(
@@ -735,10 +744,7 @@ def install_mae(given: Path, ckpt: Path, record: Path, want: str, data_sha: str)
         )
     if file_sha256(given) != meta.get("ckpt_sha256"):
         raise SystemExit(f"reproduce: --mae-ckpt {given}: its sha256 is not the one {meta_file.name} records")
-    ckpt.parent.mkdir(parents=True, exist_ok=True)
-    tmp = ckpt.with_name(f"{ckpt.name}.{os.getpid()}.tmp")
-    shutil.copyfile(given, tmp)
-    os.replace(tmp, ckpt)
+    atomic_copy(given, ckpt)
     out = {**meta, "ckpt": str(ckpt), "imported_from": str(given)}
     atomic_json(record, out)
     return out
@@ -757,10 +763,7 @@ def export_mae(work: Path, out: Path) -> None:
         raise SystemExit(
             f"reproduce: --export-mae: {record} names no demonstrations (pretrained by older code)"
         )
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f"{out.name}.{os.getpid()}.tmp")
-    shutil.copyfile(ckpt, tmp)
-    os.replace(tmp, out)
+    atomic_copy(ckpt, out)
     keep = ("settings", "data_sha256", "train_wall_s")
     atomic_json(out.with_suffix(".json"), {**{k: meta[k] for k in keep if k in meta}, "ckpt_sha256": sha})
     print(f"wrote {out} (sha256 {sha[:8]}) and {out.with_suffix('.json').name}")
@@ -770,10 +773,16 @@ def publish(src: Path, name: str) -> str:
     """Copy a picture a run wrote under ``repro/`` (ignored by git) to ``bench/results/name``, whole
     or not at all; returns the path relative to the repository."""
     dst = RESULTS / name
-    tmp = dst.with_name(f"{name}.{os.getpid()}.tmp")
+    atomic_copy(src, dst)
+    return str(dst.relative_to(ROOT)) if dst.is_relative_to(ROOT) else str(dst)
+
+
+def atomic_copy(src: Path, dst: Path) -> None:
+    """Copy ``src`` to ``dst`` through a temporary file and a rename: whole or not at all."""
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(f"{dst.name}.{os.getpid()}.tmp")
     shutil.copyfile(src, tmp)
     os.replace(tmp, dst)
-    return str(dst.relative_to(ROOT)) if dst.is_relative_to(ROOT) else str(dst)
 
 
 def csv_logger(folder: Path) -> list[str]:
@@ -1355,13 +1364,8 @@ def sized_md(sized: list[tuple[str, dict]]) -> list[str]:
                 out += [*lines, "", *table_md(table, [d], cell=stages_cell), ""]
         out += ["| row | success | train min | MV-MAE | commit |", "|---|---|---|---|---|"]
         for key, r in d["rows"].items():
-            note = "" if row_is_current(r, d["size"]) else " (other settings: not in the tables above)"
-            sha = r.get("mae_ckpt_sha256", "")[:8]
-            if on_other_mae(r, mae):
-                note += f" (on MV-MAE {sha}, not the task's {mae[:8]})"
-            out.append(
-                f"| `{key}` | {pct(r)}{note} | {r['train_wall_s'] / 60:.1f} | {sha or '-'} | {r['commit']} |"
-            )
+            sha, minutes = r.get("mae_ckpt_sha256", "")[:8] or "-", r["train_wall_s"] / 60
+            out.append(f"| `{key}` | {pct(r)}{stale_note(r, d)} | {minutes:.1f} | {sha} | {r['commit']} |")
         out.append("")
     return out
 
@@ -1438,12 +1442,7 @@ def benchmarks_md(
             "|---|---|---|---|---|---|---|---|---|",
         ]
         for key, r in d["rows"].items():
-            stages = ", ".join(f"{k} {v:.0%}" for k, v in r["stage_fractions"].items())
-            if not row_is_current(r, d["size"]):
-                stages += " (other settings: not in the tables above)"
-            elif on_other_mae(r, (d.get("mae") or {}).get("ckpt_sha256")):
-                ours, task_mae = r["mae_ckpt_sha256"][:8], d["mae"]["ckpt_sha256"][:8]
-                stages += f" (on MV-MAE {ours}, not the task's {task_mae})"
+            stages = ", ".join(f"{k} {v:.0%}" for k, v in r["stage_fractions"].items()) + stale_note(r, d)
             l1 = r.get("val_action_l1")
             out.append(
                 f"| `{key}` | {pct(r)} | {stages} | {'-' if l1 is None else f'{l1:.4f}'} | "
