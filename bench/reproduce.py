@@ -649,12 +649,29 @@ def collect(task: str, work: Path, s: dict, threads: int) -> dict:
 def data_digest(data: Path, episodes: int) -> str:
     """SHA-256 prefix of the first ``episodes`` demonstrations' arrays (actions, states, images), in
     order: whether two machines collected the same demonstrations (MuJoCo is deterministic on one
-    machine, not always across them)."""
+    machine, not always across them).
+
+    Reading every array costs seconds at CPU size and more at paper size, on every call, so the
+    digest is kept in ``data/../logs/data_digest.json`` beside the files' names, sizes and
+    modification times, and read again only when one of those changed."""
+    files = [data / f"episode_{i:06d}.hdf5" for i in range(episodes)]
+    stamp = [[f.name, f.stat().st_size, f.stat().st_mtime_ns] for f in files]
+    cache = data.parent / "logs" / "data_digest.json"
+    kept = json.loads(cache.read_text()) if cache.exists() else {}
+    if kept.get("files") == stamp:
+        return kept["data_sha256"]
+    digest_now = _read_digest(files)
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    atomic_json(cache, {"files": stamp, "data_sha256": digest_now})
+    return digest_now
+
+
+def _read_digest(files: list[Path]) -> str:
     import h5py
 
     h = hashlib.sha256()
-    for i in range(episodes):
-        with h5py.File(data / f"episode_{i:06d}.hdf5", "r") as f:
+    for path in files:
+        with h5py.File(path, "r") as f:
             for key in sorted(_datasets(f)):
                 h.update(key.encode())
                 h.update(f[key][()].tobytes())

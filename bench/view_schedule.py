@@ -137,7 +137,17 @@ def main(argv: list[str] | None = None) -> int:
         help="a second policy that acts after the switch of a grasp: or time: schedule (a handoff between "
         "two fixed-camera policies, e.g. Diffusion Policy left, then Diffusion Policy top)",
     )
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch threads (1: one episode's policy gains little from more, and beside training fits "
+        "more threads than free cores made each episode about 30x slower, measured)",
+    )
     a = ap.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(a.threads)
     from maeselect.eval.rollout import evaluate
     from maeselect.policy import CheckpointPolicy
 

@@ -532,3 +532,31 @@ def test_another_camera_pair_has_its_own_demonstrations_rows_and_results(toy):
     reproduce.SIZE_FILE.write_text(yaml.safe_dump(TOY | {"cameras": ["top", "side"]}))
     with pytest.raises(SystemExit, match="cameras .*'side'.* of 'box_in_bin': top, left, wrist"):
         reproduce.main(["--task", "box_in_bin", "--rows", "dp_top", "--work", str(toy / "work")])
+
+
+def test_the_demonstrations_digest_is_kept_and_follows_a_changed_episode(tmp_path):
+    import time
+
+    import h5py
+    import numpy as np
+
+    data = tmp_path / "data"
+    data.mkdir()
+
+    def write(i: int, value: float) -> None:
+        time.sleep(0.05)  # file systems stamp modification times at a few ms granularity
+        with h5py.File(data / f"episode_{i:06d}.hdf5", "w") as f:
+            f["action"] = np.full((5, 3), value)
+            f["observations/qpos"] = np.zeros((5, 3))
+
+    for i in range(2):
+        write(i, float(i))
+    first = reproduce.data_digest(data, 2)
+    assert (tmp_path / "logs" / "data_digest.json").exists()
+    assert reproduce.data_digest(data, 2) == first
+    write(1, 7.0)  # same shapes and size, other actions: the kept digest must not hide it
+    changed = reproduce.data_digest(data, 2)
+    assert changed != first
+    write(1, 1.0)
+    assert reproduce.data_digest(data, 2) == first
+    assert reproduce.data_digest(data, 1) != first  # fewer episodes, another digest
