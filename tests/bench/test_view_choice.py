@@ -16,6 +16,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "bench"))
 sys.path.insert(0, str(ROOT / "tests" / "policy"))
 
+import filmstrip  # noqa: E402
 import selector_rollouts  # noqa: E402
 import view_oracle  # noqa: E402
 import view_schedule  # noqa: E402
@@ -292,3 +293,25 @@ def test_selector_trained_from_episodes_is_saved_and_evaluated(ckpt, tmp_path, m
     assert all(torch.equal(again.module.selector.state_dict()[k], v) for k, v in moved.items())
     with pytest.raises(SystemExit, match="overlap the evaluation seeds"):
         selector_rollouts.main([*args, "--train-seed", "100001"])
+
+
+def test_filmstrip_shows_each_policy_at_the_same_steps_of_one_seed(ckpt, tmp_path):
+    """One row per checkpoint, one frame per step, from the same seed; a step past the episode and a
+    missing checkpoint are refused by name."""
+    import imageio.v3 as iio
+
+    path, _ = ckpt
+    out = tmp_path / "strip.png"
+    rows = ["--ckpt", f"left={path}", "--ckpt", str(path)]
+    args = [*rows, "--seed", "100003", "--views", "left", "--steps", "0,20,40", "--out", str(out)]
+    assert filmstrip.main(args) == 0
+    rec = json.loads(out.with_suffix(".json").read_text())
+    assert [r["label"] for r in rec["rows"]] == ["left", "tiny"]  # a bare path: its run folder's name
+    assert rec["seed"] == 100003 and rec["steps"] == [0, 20, 40] and rec["task"] == "box_in_bin"
+    assert rec["rows"][0]["success"] == rec["rows"][1]["success"]  # same policy, same seed
+    picture = iio.imread(out)
+    assert picture.shape[1] > 2 * picture.shape[0]  # three frames a row, two rows
+    with pytest.raises(SystemExit, match="--steps \\[100000\\]"):
+        filmstrip.main([*rows[:2], "--steps", "0,100000", "--out", str(out)])
+    with pytest.raises(SystemExit, match="--ckpt 'x=/nowhere.ckpt'"):
+        filmstrip.main(["--ckpt", "x=/nowhere.ckpt", "--out", str(out)])
