@@ -276,6 +276,16 @@ def plan(task: str, tables: list[str], cameras: list[str] | None = None) -> Plan
                     False,
                 ),
                 (
+                    # A diagnosis of the row above, not a candidate method: with lambda1 = 1 each
+                    # camera's copy learns the action at weight 1 against its share of L_MAE (1/2
+                    # from chunk t, 1/2 from chunk t+T), as MAE-Diffusion on that camera does;
+                    # lambda1 = 2 gives it 1.5. Whether that mix costs the per-camera copy the carry.
+                    "cf_all_per_view_l1",
+                    "counterfactual, a decoder and a phi per camera, theta on every view, lambda1 = 1",
+                    (cf, heads, copies, every, f"{m}lambda1=1.0"),
+                    False,
+                ),
+                (
                     "cf_all",
                     "counterfactual, theta on every view",
                     (cf, every),
