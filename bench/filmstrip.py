@@ -23,6 +23,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+from maeselect.checkpoints import run_name  # noqa: E402
 from maeselect.eval.plots import save_figure  # noqa: E402
 from maeselect.eval.report import write_json  # noqa: E402
 
@@ -31,7 +32,7 @@ def labelled(spec: str) -> tuple[str, str]:
     """``"label=path"`` (or a bare path, labelled by its run folder) -> (label, path)."""
     label, sep, path = spec.partition("=")
     if not sep:
-        path, label = spec, Path(spec).parts[-4] if len(Path(spec).parts) >= 4 else spec
+        path, label = spec, run_name(spec)
     if not Path(path).exists():
         raise SystemExit(f"--ckpt {spec!r}: no checkpoint at {path}")
     return label, path
@@ -44,21 +45,27 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--views", help="'select', a camera or 'a,b' on every chunk (default: the policy's)")
     ap.add_argument("--steps", default="0,60,120,180,240,299", help="the steps shown")
     ap.add_argument("--out", required=True, help="the PNG written (a JSON goes beside it)")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="torch threads (1: beside training fits more threads only slow it down)")
     a = ap.parse_args(argv)
     import imageio.v3 as iio
     import matplotlib.pyplot as plt
     import torch
 
-    torch.set_num_threads(1)  # one episode; beside training fits more threads only slow it down
+    torch.set_num_threads(a.threads)
     from maeselect.eval.rollout import evaluate
     from maeselect.policy import CheckpointPolicy
 
-    rows = [labelled(s) for s in a.ckpt]
+    rows = [(label, path, CheckpointPolicy.from_checkpoint(path)) for label, path in map(labelled, a.ckpt)]
+    tasks = {label: policy.task for label, _, policy in rows}
+    if len(set(tasks.values())) > 1:
+        # One seed means one scene only within a task; rows of two tasks would not compare.
+        raise SystemExit(f"--ckpt: the checkpoints are of different tasks ({tasks}); give one task's")
+    task = rows[0][2].task
     steps = [int(s) for s in a.steps.split(",")]
     shown, record = [], {"seed": a.seed, "views": a.views, "steps": steps, "rows": []}
     with tempfile.TemporaryDirectory() as tmp:
-        for i, (label, path) in enumerate(rows):
-            policy = CheckpointPolicy.from_checkpoint(path)
+        for i, (label, path, policy) in enumerate(rows):
             out = Path(tmp) / str(i)
             rep = evaluate(
                 policy, None, [a.seed], out, video=True, views=a.views, progress=False,
@@ -85,7 +92,6 @@ def main(argv: list[str] | None = None) -> int:
                 ax.set_title(f"step {steps[c]}", fontsize=9)
             if c == 0:
                 ax.set_ylabel(textwrap.fill(f"{label} ({outcome})", 22), fontsize=8)
-    task = policy.task
     fig.suptitle(f"{task}, seed {a.seed}, looking from {a.views or 'its own views'}", fontsize=10)
     fig.tight_layout()
     save_figure(fig, a.out)

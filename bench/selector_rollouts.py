@@ -25,6 +25,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+from maeselect.checkpoints import run_name  # noqa: E402
 from maeselect.eval.plots import save_figure  # noqa: E402
 from maeselect.eval.report import outcome, write_json  # noqa: E402
 
@@ -85,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     policy = CheckpointPolicy.from_checkpoint(a.ckpt)
     task_id = policy.task
     name = a.name or (
-        Path(a.ckpt).parts[-4]
+        run_name(a.ckpt)
         + (f"_floor{a.floor:g}" if a.floor else "")
         + ("_after" if a.credit == "after" else "")
     )

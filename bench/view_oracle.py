@@ -39,6 +39,7 @@ import torch
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+from maeselect.checkpoints import run_name  # noqa: E402
 from maeselect.eval.plots import save_figure  # noqa: E402
 from maeselect.eval.report import write_json  # noqa: E402
 
@@ -340,7 +341,7 @@ def picture(report: dict, path: Path) -> None:
     a2.set_title("mean next-chunk loss", fontsize=9)
     a2.legend(fontsize=7)
     fig.suptitle(
-        f"{report['task']}: {Path(report['checkpoint']).parts[-4]} ({report['chunk_pairs']} chunk pairs)",
+        f"{report['task']}: {run_name(report['checkpoint'])} ({report['chunk_pairs']} chunk pairs)",
         fontsize=9,
     )
     fig.tight_layout()
@@ -360,7 +361,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     torch.manual_seed(a.seed)
     report = measure(a.ckpt, a.episodes, a.draws, a.stride, a.batch, Path(a.work))
-    name = a.name or Path(a.ckpt).parts[-4]
+    name = a.name or run_name(a.ckpt)
     report["command"] = "python bench/view_oracle.py " + " ".join(argv if argv is not None else sys.argv[1:])
     out = RESULTS / f"view_oracle_{report['task']}_{name}.json"
     write_json(out, report)

@@ -37,6 +37,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+from maeselect.checkpoints import run_name  # noqa: E402
 from maeselect.eval.report import outcome, write_json  # noqa: E402
 
 RESULTS = ROOT / "bench" / "results"
@@ -156,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     then_policy = CheckpointPolicy.from_checkpoint(a.then_ckpt) if a.then_ckpt else None
     if then_policy is not None and then_policy.task != task:
         raise SystemExit(f"--then-ckpt is a {then_policy.task!r} policy; --ckpt is {task!r}")
-    name = a.name or Path(a.ckpt).parts[-4]
+    name = a.name or run_name(a.ckpt)
     out = RESULTS / f"view_schedule_{task}_{name}.json"
     done = json.loads(out.read_text()) if out.exists() else {}
     if (

@@ -79,3 +79,17 @@ def load_mvmae(
             f"{path} does not record the camera names of its views (trained without cameras)"
         )
     return model, list(cameras)
+
+
+def run_name(path: str | Path) -> str:
+    """A short name for a checkpoint file: its run folder when the path is Lightning's
+    ``<run>/version_<n>/checkpoints/<file>.ckpt`` layout, else the file's stem.
+
+    Result files of the bench scripts are named by it, so two checkpoints of one run (``last``,
+    ``epoch=...``) share a name only through their run folder.
+    """
+    p = Path(path)
+    parts = p.parts
+    if len(parts) >= 4 and parts[-2] == "checkpoints" and parts[-3].startswith("version_"):
+        return parts[-4]
+    return p.stem

@@ -315,3 +315,22 @@ def test_filmstrip_shows_each_policy_at_the_same_steps_of_one_seed(ckpt, tmp_pat
         filmstrip.main([*rows[:2], "--steps", "0,100000", "--out", str(out)])
     with pytest.raises(SystemExit, match="--ckpt 'x=/nowhere.ckpt'"):
         filmstrip.main(["--ckpt", "x=/nowhere.ckpt", "--out", str(out)])
+    import torch
+
+    other = torch.load(path, map_location="cpu", weights_only=False)
+    for part in (other["hyper_parameters"], other["maeselect"]["spec"]):  # a policy of another task
+        part["task"] = "box_in_cabinet"
+    torch.save(other, tmp_path / "cabinet.ckpt")
+    with pytest.raises(SystemExit, match="different tasks.*box_in_cabinet"):
+        filmstrip.main([*rows[:2], "--ckpt", f"cab={tmp_path / 'cabinet.ckpt'}", "--out", str(out)])
+
+
+def test_result_files_are_named_by_the_run_folder_or_the_file():
+    """The bench scripts name their JSON by the checkpoint's run (Lightning's layout), and a
+    checkpoint kept elsewhere by its file name instead of failing on a short path."""
+    from maeselect.checkpoints import run_name
+
+    assert run_name("repro/t/epochs16/runs/mae_select_cf/version_0/checkpoints/last.ckpt") == "mae_select_cf"
+    assert run_name("bench/mvmae/box_in_bin.ckpt") == "box_in_bin"
+    assert run_name("last.ckpt") == "last"
+    assert run_name("a/b/c/d/last.ckpt") == "last"  # four parts, but not a run folder
