@@ -17,6 +17,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 sys.path.insert(0, str(ROOT / "tests" / "policy"))
 
 import filmstrip  # noqa: E402
+import phase_error  # noqa: E402
 import selector_rollouts  # noqa: E402
 import view_oracle  # noqa: E402
 import view_schedule  # noqa: E402
@@ -334,3 +335,26 @@ def test_result_files_are_named_by_the_run_folder_or_the_file():
     assert run_name("bench/mvmae/box_in_bin.ckpt") == "box_in_bin"
     assert run_name("last.ckpt") == "last"
     assert run_name("a/b/c/d/last.ckpt") == "last"  # four parts, but not a run folder
+
+
+def test_phase_error_pairs_policies_on_the_same_chunks_and_draws(ckpt, tmp_path, monkeypatch):
+    """Per-phase offline error on held-out demonstrations: a policy against itself differs by exactly
+    zero (same chunks, same random numbers); a camera the policy lacks is refused by name."""
+    path, tmp = ckpt
+    monkeypatch.setattr(phase_error, "RESULTS", tmp_path)
+    common = ["--episodes", "2", "--stride", "20", "--draws", "2", "--samples", "1"]
+    common += ["--work", str(tmp / "work")]
+    args = ["--ckpt", f"a={path}", "--ckpt", f"b={path}", "--view", "left", "--name", "tiny", *common]
+    assert phase_error.main(args) == 0
+    rep = json.loads((tmp_path / "phase_error_box_in_bin_tiny.json").read_text())
+    assert rep["view"] == "left" and sum(rep["chunks_per_phase"].values()) == rep["chunks"] > 0
+    a, b = rep["policies"]["a"], rep["policies"]["b"]
+    assert a["l1"]["all"] > 0 and a["loss"]["all"] > 0
+    assert a["l1"]["per_phase"] == b["l1"]["per_phase"]
+    for metric in ("l1", "loss"):
+        for phase, d in b[metric]["minus_a"].items():
+            assert d == {"mean": 0.0, "ci95": [0.0, 0.0]}, (metric, phase)
+    with pytest.raises(SystemExit, match="--view 'front': the policy's cameras are \\['top', 'left'\\]"):
+        phase_error.main(["--ckpt", str(path), "--view", "front", "--name", "x", *common])
+    with pytest.raises(SystemExit, match="labels must differ"):
+        phase_error.main(["--ckpt", f"a={path}", "--ckpt", f"a={path}", "--view", "left", "--name", "x"])
