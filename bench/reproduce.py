@@ -92,7 +92,7 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "bench" / "results"
 SIZE_FILE = ROOT / "bench" / "repro_cpu.yaml"
-TABLES = ("table1", "table2", "table3", "anticollapse", "anticollapse_act", "selection", "fast")
+TABLES = ("table1", "table2", "table3", "anticollapse", "anticollapse_act", "selection", "fast", "seeds")
 FAST = (
     "--model.init_args.freeze_mae=true",
     "--model.init_args.context_cache=true",
@@ -327,6 +327,25 @@ def plan(task: str, tables: list[str], cameras: list[str] | None = None) -> Plan
                         "select",
                     )
                 )
+        elif table == "seeds":
+            # The same configurations trained from another seed (weights, batch order, noise draws;
+            # the episode split and the evaluation seeds stay): how far one row's result moves by
+            # training chance alone, the floor under any difference between two rows of a table.
+            seed = "--seed_everything=1"
+            m = "--model.init_args."
+            for c in cams:
+                label = "MAE-Diffusion, training seed 1"
+                row = Row(f"mae_diffusion_{c}_seed1", table, "mae_diffusion", label, (c,), (seed,), c)
+                p.rows.append(row)
+            per_view = (
+                f"{m}objective=counterfactual",
+                f"{m}decoder_per_view=true",
+                f"{m}phi_per_view=true",
+                f"{m}objective_args={{train_views: all}}",
+            )
+            label = "MAE-Select, counterfactual, a decoder and a phi per camera, theta on every view, seed 1"
+            key = "mae_select_cf_all_per_view_seed1"
+            p.rows.append(Row(key, table, "mae_select", label, None, (*per_view, seed), "select"))
         else:
             raise SystemExit(f"reproduce: unknown table {table!r}; choose from {', '.join(TABLES)}")
     seen: dict[str, Row] = {}
@@ -1353,7 +1372,7 @@ def budget_md(budgets: list[dict]) -> list[str]:
             "budget itself is the epochs.",
             "",
         ]
-        for table in ("table1", "selection"):
+        for table in ("table1", "selection", "seeds"):
             lines = table_md(table, [d], cell=epochs_cell)
             if lines:
                 out += [*lines, "", *table_md(table, [d], cell=stages_cell), ""]
@@ -1385,7 +1404,7 @@ def sized_md(sized: list[tuple[str, dict]]) -> list[str]:
             + (f" The task's MV-MAE: checkpoint sha256 {mae[:8]}." if mae else ""),
             "",
         ]
-        for table in ("table1", "selection"):
+        for table in ("table1", "selection", "seeds"):
             lines = table_md(table, [d])
             if lines:
                 out += [*lines, "", *table_md(table, [d], cell=stages_cell), ""]
@@ -1424,6 +1443,7 @@ def benchmarks_md(
         "anticollapse": "MAE-Select's anti-collapse options (item 3 of issue 7)",
         "anticollapse_act": "MAE-Select (ACT) with each anti-collapse option (item 3 of issue 7)",
         "selection": "Selector objectives and the view-agnostic policy (issue 18)",
+        "seeds": "The same rows from another training seed (issue 18)",
         "fast": "The frozen-MV-MAE fast path against the paper's path (issue 19)",
     }
     for table, title in titles.items():

@@ -312,6 +312,19 @@ def test_a_per_task_setting_touches_only_that_tasks_rows(toy):
     assert yaml.safe_load(overlay.read_text())["model"]["init_args"]["state_dropout"] == 0.5
 
 
+def test_seed_rows_are_their_twins_with_only_the_training_seed_changed():
+    """A seed row must be the same configuration as the row it repeats, or its spread is not seed noise."""
+    twins = {r.key: r for r in reproduce.plan("box_in_bin_disturbance", ["table1", "selection"]).rows}
+    seeds = reproduce.plan("box_in_bin_disturbance", ["seeds"]).rows
+    assert [r.key for r in seeds] == [
+        "mae_diffusion_top_seed1", "mae_diffusion_left_seed1", "mae_select_cf_all_per_view_seed1"
+    ]
+    for row in seeds:
+        twin = twins[row.key.removesuffix("_seed1")]
+        assert (row.method, row.views, row.column) == (twin.method, twin.views, twin.column)
+        assert row.args == (*twin.args, "--seed_everything=1")
+
+
 def test_plan_of_the_selection_and_fast_tables():
     keys = [r.key for r in reproduce.plan("box_in_bin", ["selection", "fast"]).rows]
     assert keys == [
@@ -327,6 +340,7 @@ def test_plan_of_the_selection_and_fast_tables():
         "mae_select_cf_heads",
         "mae_select_cf_per_view",
         "mae_select_cf_all_per_view",
+        "mae_select_cf_all_per_view_l1",
         "mae_select_cf_all",
         "mae_select_ctx",
         "dp_select",
@@ -360,6 +374,8 @@ def test_plan_of_the_selection_and_fast_tables():
     assert "--model.init_args.objective=counterfactual" in rows["mae_select_cf_per_view"].args
     every = "--model.init_args.objective_args={train_views: all}"
     assert {heads, copies, every} <= set(rows["mae_select_cf_all_per_view"].args)
+    l1 = rows["mae_select_cf_all_per_view_l1"].args
+    assert l1 == (*rows["mae_select_cf_all_per_view"].args, "--model.init_args.lambda1=1.0")
     fixed_phi_copies = {f"f_mae_{k}_per_view" for k in ("agnostic", "select_cf", "select_cf_all")}
     assert not fixed_phi_copies & set(rows)
     assert set(reproduce.FAST) <= set(rows["f_mae_select_ctx"].args)
