@@ -57,7 +57,7 @@ from maeselect.data.reader import (
     open_reader,
     scan_episodes,
 )
-from maeselect.data.sampler import EpochShuffleSampler
+from maeselect.data.sampler import EpochShuffleSampler, FixedOrderSampler
 from maeselect.data.stats import load_or_compute_stats
 
 log = logging.getLogger(__name__)
@@ -344,7 +344,14 @@ class ChunkDataModule(pl.LightningDataModule):
             return []
         # A private generator for the worker seeds (centre crops need none): a draw from the global RNG
         # would happen once with persistent workers and every epoch without, changing the model's stream.
-        return self._loader(self.val_set, shuffle=False, generator=torch.Generator().manual_seed(0))
+        trainer = self._trainer_or_none()
+        world, rank = (trainer.world_size, trainer.global_rank) if trainer is not None else (1, 0)
+        return self._loader(
+            self.val_set,
+            shuffle=False,
+            sampler=FixedOrderSampler(self.val_set, world, rank),
+            generator=torch.Generator().manual_seed(0),
+        )
 
     def teardown(self, stage: str | None = None) -> None:
         for ds in (self.train_set, self.val_set):

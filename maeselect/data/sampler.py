@@ -71,3 +71,20 @@ class EpochShuffleSampler(DistributedSampler):
 
     def set_epoch(self, epoch: int) -> None:
         """Ignored: the sampler counts its passes itself (see the module docstring)."""
+
+
+class FixedOrderSampler(EpochShuffleSampler):
+    """The same shuffled order on every pass: the validation order.
+
+    Validation is usually cut short (``limit_val_batches``), and the chunk index is episode-major, so
+    an unshuffled loader would measure only the first steps of the first validation episode (with 4
+    batches of 32, steps 0-127 of one episode: no carry, no placing). A fixed permutation spreads the
+    batches kept over every validation episode and phase, and keeps them the same from epoch to epoch,
+    so that epochs compare.
+    """
+
+    def __init__(self, dataset: Sized, num_replicas: int = 1, rank: int = 0):
+        super().__init__(dataset, seed=0, epoch=0, num_replicas=num_replicas, rank=rank)
+
+    def __iter__(self) -> Iterator[tuple[int, int]]:
+        return iter(self.order(0))

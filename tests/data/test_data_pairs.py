@@ -167,3 +167,19 @@ def test_workers_give_the_same_samples(tmp_path, episodes):
     assert len(by_workers[0]) == (12 - T) + (10 - T) + (9 - T)
     for key, (images, actions) in by_workers[0].items():
         assert torch.equal(images, by_workers[2][key][0]) and torch.equal(actions, by_workers[2][key][1])
+
+
+def test_a_cut_short_validation_spans_every_val_episode_the_same_way_each_epoch(tmp_path, episodes):
+    """``limit_val_batches`` keeps the first batches: they must come from every validation episode and
+    phase, not from the start of the first one, and be the same samples every epoch."""
+    lengths = [40, 44, 38, 42, 41]
+    episodes.write_dataset(tmp_path, lengths)
+    dm = make_dm(tmp_path, val_fraction=0.4, batch_size=6)
+    first = next(iter(dm.val_dataloader()))
+    assert {int(e) for e in first["episode"]} == set(dm.val_ids)  # 6 of ~70 samples, both episodes
+    assert int(first["t"].max()) > 20  # not only the first steps
+    again = next(iter(dm.val_dataloader()))
+    for key in ("episode", "t"):
+        assert first[key].tolist() == again[key].tolist()
+    every = [(int(e), int(t)) for b in dm.val_dataloader() for e, t in zip(b["episode"], b["t"], strict=True)]
+    assert len(every) == len(set(every)) == len(dm.val_set)  # a whole pass still sees each sample once
