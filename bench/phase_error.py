@@ -39,20 +39,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
-from maeselect.checkpoints import run_name  # noqa: E402
 from maeselect.eval.report import write_json  # noqa: E402
 
 RESULTS = ROOT / "bench" / "results"
-
-
-def labelled(spec: str) -> tuple[str, str]:
-    """``"label=path"`` (or a bare path, labelled by its run folder) -> (label, path)."""
-    label, sep, path = spec.partition("=")
-    if not sep:
-        path, label = spec, run_name(spec)
-    if not Path(path).exists():
-        raise SystemExit(f"--ckpt {spec!r}: no checkpoint at {path}")
-    return label, path
 
 
 def view_ids(module, view: str, b: int):
@@ -92,11 +81,9 @@ def measure(
     import torch
     from torch.utils.data import default_collate
     from tqdm import tqdm
-    from view_oracle import heldout_data, replay_stages
+    from view_oracle import heldout_chunks
 
-    from maeselect.data import ChunkDataModule
     from maeselect.policy_module import seen_camera, to_float
-    from maeselect.sim import registry
 
     first = next(iter(policies.values())).module
     hp = first.hparams
@@ -107,20 +94,7 @@ def measure(
                 raise SystemExit(f"--ckpt {label}: {key} {other[key]!r}, the first checkpoint's {hp[key]!r}")
         if list(policy.module.cameras) != list(first.cameras):
             raise SystemExit(f"--ckpt {label}: cameras {policy.module.cameras}, the first's {first.cameras}")
-    cams = list(first.cameras)
-    data = heldout_data(hp.task, cams, int(hp.frame_size), episodes, work)
-    dm = ChunkDataModule(
-        str(data), cameras=cams, chunk_size=int(hp.chunk_size), image_size=int(hp.frame_size),
-        crop_size=int(hp.image_size) if hp.image_size != hp.frame_size else None, random_crop=False,
-        pairs=False, val_fraction=0.0, batch_size=batch, num_workers=0, task=hp.task,
-    )
-    dm.prepare_data()
-    dm.setup("fit")
-    ds = dm.train_set
-    stage_names = ("start", *registry.task_class(hp.task).reward_stages)
-    stages, drift = replay_stages(hp.task, [dm.episode_infos[i] for i in dm.train_ids])
-    stage_of = dict(zip(dm.train_ids, stages, strict=True))
-    picks = [i for i in range(len(ds)) if int(ds.index[i][1]) % stride == 0]
+    _, ds, picks, stage_of, stage_names, drift = heldout_chunks(first, episodes, stride, batch, work, False)
     per = {label: {"l1": [], "loss": []} for label in policies}
     phases, episode_of = [], []
     t0 = time.perf_counter()
@@ -201,6 +175,8 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     torch.set_num_threads(a.threads)
+    from filmstrip import labelled
+
     from maeselect.policy import CheckpointPolicy
 
     specs = [labelled(s) for s in a.ckpt]

@@ -33,6 +33,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -84,6 +85,48 @@ def replay_stages(task: str, infos) -> tuple[list[np.ndarray], float]:
     finally:
         env.close()
     return stages, worst
+
+
+class Heldout(NamedTuple):
+    """Held-out chunks of one task, with the stage each demonstration had reached at every step."""
+
+    dir: Path
+    dataset: object  # ChunkPairDataset
+    picks: list[int]  # dataset indices of every stride-th chunk start
+    stage_of: dict[int, np.ndarray]  # episode id -> stage before each step
+    stage_names: tuple[str, ...]
+    drift: float  # largest qpos deviation of the replay from the recording
+
+
+def heldout_chunks(module, episodes: int, stride: int, batch: int, work: Path, pairs: bool) -> Heldout:
+    """The held-out chunks of ``module``'s task at its frame size and cameras."""
+    from maeselect.data import ChunkDataModule
+    from maeselect.sim import registry
+
+    hp = module.hparams
+    cams = list(module.cameras)
+    data = heldout_data(hp.task, cams, int(hp.frame_size), episodes, work)
+    dm = ChunkDataModule(
+        str(data),
+        cameras=cams,
+        chunk_size=int(hp.chunk_size),
+        image_size=int(hp.frame_size),
+        crop_size=int(hp.image_size) if hp.image_size != hp.frame_size else None,
+        random_crop=False,
+        pairs=pairs,
+        val_fraction=0.0,
+        batch_size=batch,
+        num_workers=0,
+        task=hp.task,
+    )
+    dm.prepare_data()
+    dm.setup("fit")
+    ds = dm.train_set
+    stage_names = ("start", *registry.task_class(hp.task).reward_stages)
+    stages, drift = replay_stages(hp.task, [dm.episode_infos[i] for i in dm.train_ids])
+    stage_of = dict(zip(dm.train_ids, stages, strict=True))
+    picks = [i for i in range(len(ds)) if int(ds.index[i][1]) % stride == 0]
+    return Heldout(data, ds, picks, stage_of, stage_names, drift)
 
 
 def corr(a: np.ndarray, b: np.ndarray) -> float | None:
@@ -141,10 +184,8 @@ def ste_signal(module, images: torch.Tensor, contexts: list[torch.Tensor], nxt: 
 def measure(ckpt: str, episodes: int, draws: int, stride: int, batch: int, work: Path) -> dict:
     from torch.utils.data import default_collate
 
-    from maeselect.data import ChunkDataModule
     from maeselect.policy import CheckpointPolicy
     from maeselect.policy_module import to_float
-    from maeselect.sim import registry
 
     policy = CheckpointPolicy.from_checkpoint(ckpt)
     module = policy.module
@@ -157,27 +198,8 @@ def measure(ckpt: str, episodes: int, draws: int, stride: int, batch: int, work:
         module.observation.cache = None
     hp = module.hparams
     cams = list(module.cameras)
-    data = heldout_data(hp.task, cams, int(hp.frame_size), episodes, work)
-    dm = ChunkDataModule(
-        str(data),
-        cameras=cams,
-        chunk_size=int(hp.chunk_size),
-        image_size=int(hp.frame_size),
-        crop_size=int(hp.image_size) if hp.image_size != hp.frame_size else None,
-        random_crop=False,
-        pairs=True,
-        val_fraction=0.0,
-        batch_size=batch,
-        num_workers=0,
-        task=hp.task,
-    )
-    dm.prepare_data()
-    dm.setup("fit")
-    ds = dm.train_set
-    stage_names = ("start", *registry.task_class(hp.task).reward_stages)
-    stages, drift = replay_stages(hp.task, [dm.episode_infos[i] for i in dm.train_ids])
-    stage_of = dict(zip(dm.train_ids, stages, strict=True))
-    picks = [i for i in range(len(ds)) if int(ds.index[i][1]) % stride == 0]
+    held = heldout_chunks(module, episodes, stride, batch, work, pairs=True)
+    data, ds, picks, stage_of, stage_names, drift = held
     trained_selector = int(module.stage) >= 2
     rows: dict[str, list] = {k: [] for k in ("phase", "L", "L0", "pix", "ctx", "mean_term", "gt", "pred")}
     t0 = time.perf_counter()
