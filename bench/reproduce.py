@@ -286,6 +286,15 @@ def plan(task: str, tables: list[str], cameras: list[str] | None = None) -> Plan
                     False,
                 ),
                 (
+                    # A diagnosis too: without the one gradient-norm clip over both cameras' copies
+                    # (Lightning clips the norm of every parameter's gradient together), whether the
+                    # `top` copy's gradients shrink the `left` copy's steps.
+                    "cf_all_per_view_noclip",
+                    "counterfactual, a decoder and a phi per camera, theta on every view, no gradient clip",
+                    (cf, heads, copies, every, "--trainer.gradient_clip_val=null"),
+                    False,
+                ),
+                (
                     "cf_all",
                     "counterfactual, theta on every view",
                     (cf, every),

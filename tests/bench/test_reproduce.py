@@ -341,6 +341,7 @@ def test_plan_of_the_selection_and_fast_tables():
         "mae_select_cf_per_view",
         "mae_select_cf_all_per_view",
         "mae_select_cf_all_per_view_l1",
+        "mae_select_cf_all_per_view_noclip",
         "mae_select_cf_all",
         "mae_select_ctx",
         "dp_select",
