@@ -84,7 +84,7 @@ import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import yaml
@@ -341,20 +341,13 @@ def plan(task: str, tables: list[str], cameras: list[str] | None = None) -> Plan
             # the episode split and the evaluation seeds stay): how far one row's result moves by
             # training chance alone, the floor under any difference between two rows of a table.
             seed = "--seed_everything=1"
-            m = "--model.init_args."
-            for c in cams:
-                label = "MAE-Diffusion, training seed 1"
-                row = Row(f"mae_diffusion_{c}_seed1", table, "mae_diffusion", label, (c,), (seed,), c)
-                p.rows.append(row)
-            per_view = (
-                f"{m}objective=counterfactual",
-                f"{m}decoder_per_view=true",
-                f"{m}phi_per_view=true",
-                f"{m}objective_args={{train_views: all}}",
-            )
-            label = "MAE-Select, counterfactual, a decoder and a phi per camera, theta on every view, seed 1"
-            key = "mae_select_cf_all_per_view_seed1"
-            p.rows.append(Row(key, table, "mae_select", label, None, (*per_view, seed), "select"))
+            twins = {r.key: r for r in plan(task, ["table1", "selection"], cams).rows}
+            for key in (*(f"mae_diffusion_{c}" for c in cams), "mae_select_cf_all_per_view"):
+                twin = twins[key]
+                p.rows.append(
+                    replace(twin, key=f"{key}_seed1", table=table, label=f"{twin.label}, training seed 1",
+                            args=(*twin.args, seed))
+                )
         else:
             raise SystemExit(f"reproduce: unknown table {table!r}; choose from {', '.join(TABLES)}")
     seen: dict[str, Row] = {}

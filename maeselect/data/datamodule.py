@@ -306,9 +306,7 @@ class ChunkDataModule(pl.LightningDataModule):
             self._seed = int(seed) if seed is not None else int(torch.randint(0, 2**31 - 1, ()).item())
         if self._sampler is not None:
             self._epoch = self._sampler.epoch  # a reloaded loader goes on where the last one stopped
-        trainer = self._trainer_or_none()
-        world, rank = (trainer.world_size, trainer.global_rank) if trainer is not None else (1, 0)
-        self._sampler = EpochShuffleSampler(self.train_set, self._seed, self._epoch, world, rank)
+        self._sampler = EpochShuffleSampler(self.train_set, self._seed, self._epoch, *self._world_rank())
         # Worker seeds come from this generator, not the global RNG: persistent workers draw them once, a
         # resumed run once more, and a draw from the global RNG would shift the model's random stream.
         # (The samples' crops come from the sampler's seeds, so the workers' own RNG is never used.)
@@ -344,12 +342,10 @@ class ChunkDataModule(pl.LightningDataModule):
             return []
         # A private generator for the worker seeds (centre crops need none): a draw from the global RNG
         # would happen once with persistent workers and every epoch without, changing the model's stream.
-        trainer = self._trainer_or_none()
-        world, rank = (trainer.world_size, trainer.global_rank) if trainer is not None else (1, 0)
         return self._loader(
             self.val_set,
             shuffle=False,
-            sampler=FixedOrderSampler(self.val_set, world, rank),
+            sampler=FixedOrderSampler(self.val_set, *self._world_rank()),
             generator=torch.Generator().manual_seed(0),
         )
 
@@ -418,6 +414,11 @@ class ChunkDataModule(pl.LightningDataModule):
         if self.episodes is None:
             said.append(f"episodes {len(infos)}")
         log.info("inferred from %s: %s", self.data_dir, ", ".join(said))
+
+    def _world_rank(self) -> tuple[int, int]:
+        """The DDP world size and this process's rank (1 and 0 outside a trainer)."""
+        trainer = self._trainer_or_none()
+        return (trainer.world_size, trainer.global_rank) if trainer is not None else (1, 0)
 
     def _loader(self, dataset: ChunkPairDataset, shuffle: bool, **kwargs) -> DataLoader:
         return DataLoader(
