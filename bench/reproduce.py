@@ -321,6 +321,22 @@ def plan(task: str, tables: list[str], cameras: list[str] | None = None) -> Plan
                     )
                 )
             if not fast:
+                # A diagnosis, not a method: MAE-Diffusion on one camera trained on the chunk pairs of
+                # Eq. 5 (chunk t plus lambda1 times chunk t+T, MAE-Select's sample index), no second
+                # camera and no selector. Whether the two-chunk objective itself, rather than sharing
+                # the training with another camera's copy, costs the per-camera policy the carry.
+                p.rows += [
+                    Row(
+                        f"mae_diffusion_{c}_pairs",
+                        table,
+                        "mae_diffusion",
+                        "MAE-Diffusion on the chunk pairs of Eq. 5 (no selector)",
+                        (c,),
+                        ("--data.init_args.pairs=true",),
+                        c,
+                    )
+                    for c in cams
+                ]
                 # Not the paper's method: the selector over one Diffusion Policy per camera (its own
                 # ResNet and decoder), with the settings of the best MAE-Select row above. Where
                 # MAE-Select loses because its MV-MAE context does, this asks whether a trained

@@ -24,6 +24,10 @@ With a selector (MAE-Select), a training step follows Algorithm 1 on a chunk pai
 3. o_{t+T} = y . O_{t+T}; C_{t+T} = g(f(o_{t+T}), s_{t+T}); L_action(t+T).
 4. L_total = L_action(t) + lambda1 L_action(t+T) + lambda2 L_MAE  (Eq. 5; lambda1 = 2, lambda2 = 1).
 
+A fixed-view baseline trains on chunk t alone (its data has ``pairs: false``). Given chunk pairs
+(``data.pairs: true``, a diagnostic, not a paper method) it trains Eq. 5 without a selector: chunk
+t+T from the same views, at weight lambda1, on the same sample index MAE-Select uses.
+
 Steps 2-3 are the selector objective (``objective``, :mod:`maeselect.models.objectives`): the
 paper's straight-through estimator by default, or the exact per-camera comparison
 (``counterfactual``). What reaches which parameters:
@@ -135,7 +139,8 @@ class PolicyModule(L.LightningModule):
         normalization: of the actions: ``minmax`` (diffusion, to [-1, 1]) or ``meanstd`` (ACT); qpos is
             always min-max scaled, as in MV-MAE pretraining.
         lambda1, lambda2: weights of L_action(t+T) and L_MAE in L_total. With ``lambda1: 0`` stage one
-            does not compute chunk t+T at all (a policy for every view trained on chunk t alone).
+            does not compute chunk t+T at all (a policy for every view trained on chunk t alone). A
+            fixed-view baseline uses lambda1 only when its data yields chunk pairs.
         stage_two_at: fraction of max_epochs after which the selector trains.
         temperature, gumbel, epsilon: how a training choice is drawn from the selector's logits
             (off by default: the paper's argmax), for every objective.
@@ -542,6 +547,18 @@ class PolicyModule(L.LightningModule):
             context = self.observation(to_float(raw[:, self.view_ids]), ids, qpos, keys=keys)
             out["action"], logs = self.decoder.loss(context, qpos, actions, is_pad, view=seen_camera(ids))
             total = out["action"]
+            if "next_images" in batch and self.hparams.lambda1:
+                # Eq. 5 without a selector (data.pairs: true, a diagnostic): chunk t+T from the same
+                # views, so a fixed-view policy trains on exactly the pairs MAE-Select trains on.
+                n_qpos, n_actions, n_pad, n_hidden = self._normalized(batch, "next_")
+                n_keys = self._frame_keys(batch, int(self.hparams.chunk_size), n_hidden)
+                n_context = self.observation(
+                    to_float(batch["next_images"][:, self.view_ids]), ids, n_qpos, keys=n_keys
+                )
+                out["next_action"], _ = self.decoder.loss(
+                    n_context, n_qpos, n_actions, n_pad, view=seen_camera(ids)
+                )
+                total = total + self.hparams.lambda1 * out["next_action"]
         else:
             # Step 1: a uniformly drawn view v_t gives C_t and L_action(t).
             v_t = torch.randint(len(self.cameras), (b,), device=raw.device)

@@ -344,6 +344,8 @@ def test_plan_of_the_selection_and_fast_tables():
         "mae_select_cf_all_per_view_noclip",
         "mae_select_cf_all",
         "mae_select_ctx",
+        "mae_diffusion_top_pairs",
+        "mae_diffusion_left_pairs",
         "dp_select",
         "f_mae_diffusion_top",
         "f_mae_diffusion_left",
@@ -377,6 +379,9 @@ def test_plan_of_the_selection_and_fast_tables():
     assert {heads, copies, every} <= set(rows["mae_select_cf_all_per_view"].args)
     l1 = rows["mae_select_cf_all_per_view_l1"].args
     assert l1 == (*rows["mae_select_cf_all_per_view"].args, "--model.init_args.lambda1=1.0")
+    pairs = rows["mae_diffusion_left_pairs"]  # Eq. 5's two chunks on one camera, no selector
+    assert pairs.views == ("left",) and pairs.args == ("--data.init_args.pairs=true",)
+    assert pairs.method == "mae_diffusion" and "f_mae_diffusion_left_pairs" not in rows
     fixed_phi_copies = {f"f_mae_{k}_per_view" for k in ("agnostic", "select_cf", "select_cf_all")}
     assert not fixed_phi_copies & set(rows)
     assert set(reproduce.FAST) <= set(rows["f_mae_select_ctx"].args)

@@ -108,6 +108,27 @@ def test_fixed_view_baseline_sees_only_its_views():
     assert torch.equal(views[:, 0], batch["images"][:, 1].float() / 255)
 
 
+def test_fixed_view_baseline_given_chunk_pairs_trains_eq5_on_its_views():
+    """data.pairs: true on a fixed-view row (issue 18's diagnosis): L_action(t+T) from the same
+    camera at weight lambda1, the next chunk's own image and actions, and no selector."""
+    module = make_module(select=False, views=["left"], observation="resnet", lambda1=2.0, lambda2=0.0)
+    batch = make_batch()
+    seen = []
+    module.observation.register_forward_pre_hook(lambda m, a: seen.append(a[0].clone()))
+    torch.manual_seed(0)
+    out = module.losses(batch)
+    assert torch.allclose(out["total"], out["action"] + 2.0 * out["next_action"])
+    assert len(seen) == 2 and torch.equal(seen[1][:, 0], batch["next_images"][:, 1].float() / 255)
+    # The next chunk's actions are what it learns: other actions there give another loss.
+    torch.manual_seed(0)
+    moved = module.losses(dict(batch, next_actions=-batch["next_actions"]))
+    assert torch.equal(moved["action"], out["action"])
+    assert not torch.allclose(moved["next_action"], out["next_action"])
+    # lambda1 = 0 keeps the baseline on chunk t alone even when the data has pairs.
+    zero = make_module(select=False, views=["left"], observation="resnet", lambda1=0.0, lambda2=0.0)
+    assert "next_action" not in zero.losses(batch)
+
+
 def test_bad_view_configuration_is_refused():
     with pytest.raises(ValueError, match="views"):
         make_module(select=False, views=["wrist"])
