@@ -356,14 +356,16 @@ def plan(task: str, tables: list[str], cameras: list[str] | None = None) -> Plan
             # The same configurations trained from another seed (weights, batch order, noise draws;
             # the episode split and the evaluation seeds stay): how far one row's result moves by
             # training chance alone, the floor under any difference between two rows of a table.
-            seed = "--seed_everything=1"
+            # Seed 1 first for every row: its rows were the first to run, and their labels stay.
             twins = {r.key: r for r in plan(task, ["table1", "selection"], cams).rows}
-            for key in (*(f"mae_diffusion_{c}" for c in cams), "mae_select_cf_all_per_view"):
-                twin = twins[key]
-                p.rows.append(
-                    replace(twin, key=f"{key}_seed1", table=table, label=f"{twin.label}, training seed 1",
-                            args=(*twin.args, seed))
-                )
+            for seed in (1, 2):
+                for key in (*(f"mae_diffusion_{c}" for c in cams), "mae_select_cf_all_per_view"):
+                    twin = twins[key]
+                    p.rows.append(
+                        replace(twin, key=f"{key}_seed{seed}", table=table,
+                                label=f"{twin.label}, training seed {seed}",
+                                args=(*twin.args, f"--seed_everything={seed}"))
+                    )
         else:
             raise SystemExit(f"reproduce: unknown table {table!r}; choose from {', '.join(TABLES)}")
     seen: dict[str, Row] = {}

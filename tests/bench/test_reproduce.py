@@ -316,13 +316,13 @@ def test_seed_rows_are_their_twins_with_only_the_training_seed_changed():
     """A seed row must be the same configuration as the row it repeats, or its spread is not seed noise."""
     twins = {r.key: r for r in reproduce.plan("box_in_bin_disturbance", ["table1", "selection"]).rows}
     seeds = reproduce.plan("box_in_bin_disturbance", ["seeds"]).rows
-    assert [r.key for r in seeds] == [
-        "mae_diffusion_top_seed1", "mae_diffusion_left_seed1", "mae_select_cf_all_per_view_seed1"
-    ]
+    keys = ("mae_diffusion_top", "mae_diffusion_left", "mae_select_cf_all_per_view")
+    assert [r.key for r in seeds] == [f"{k}_seed{n}" for n in (1, 2) for k in keys]
     for row in seeds:
-        twin = twins[row.key.removesuffix("_seed1")]
+        key, n = row.key.rsplit("_seed", 1)
+        twin = twins[key]
         assert (row.method, row.views, row.column) == (twin.method, twin.views, twin.column)
-        assert row.args == (*twin.args, "--seed_everything=1")
+        assert row.args == (*twin.args, f"--seed_everything={n}")
 
 
 def test_plan_of_the_selection_and_fast_tables():
