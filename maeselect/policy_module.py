@@ -543,20 +543,15 @@ class PolicyModule(L.LightningModule):
         b = raw.shape[0]
         arange = torch.arange(b, device=raw.device)
         if not self.selecting:
-            ids = self.view_ids.expand(b, -1)
-            context = self.observation(to_float(raw[:, self.view_ids]), ids, qpos, keys=keys)
-            out["action"], logs = self.decoder.loss(context, qpos, actions, is_pad, view=seen_camera(ids))
+            out["action"], logs = self._fixed_view_loss(raw, qpos, actions, is_pad, keys)
             total = out["action"]
             if "next_images" in batch and self.hparams.lambda1:
                 # Eq. 5 without a selector (data.pairs: true, a diagnostic): chunk t+T from the same
                 # views, so a fixed-view policy trains on exactly the pairs MAE-Select trains on.
                 n_qpos, n_actions, n_pad, n_hidden = self._normalized(batch, "next_")
                 n_keys = self._frame_keys(batch, int(self.hparams.chunk_size), n_hidden)
-                n_context = self.observation(
-                    to_float(batch["next_images"][:, self.view_ids]), ids, n_qpos, keys=n_keys
-                )
-                out["next_action"], _ = self.decoder.loss(
-                    n_context, n_qpos, n_actions, n_pad, view=seen_camera(ids)
+                out["next_action"], _ = self._fixed_view_loss(
+                    batch["next_images"], n_qpos, n_actions, n_pad, n_keys
                 )
                 total = total + self.hparams.lambda1 * out["next_action"]
         else:
@@ -601,6 +596,23 @@ class PolicyModule(L.LightningModule):
         out["total"] = total
         out.update({f"decoder/{k}": v for k, v in logs.items()})
         return out
+
+    def _fixed_view_loss(
+        self,
+        raw: torch.Tensor,
+        qpos: torch.Tensor,
+        actions: torch.Tensor,
+        is_pad: torch.Tensor,
+        keys: torch.Tensor | None,
+    ) -> tuple[torch.Tensor, dict]:
+        """L_action of a fixed-view baseline on one chunk, and the decoder's logs.
+
+        raw: (B, V, 3, H, W) uint8, every camera (the baseline's ``views`` are taken from it);
+        qpos (B, S), actions (B, T, A), is_pad (B, T) normalised; keys: (B,) context-cache ids or None.
+        """
+        ids = self.view_ids.expand(raw.shape[0], -1)
+        context = self.observation(to_float(raw[:, self.view_ids]), ids, qpos, keys=keys)
+        return self.decoder.loss(context, qpos, actions, is_pad, view=seen_camera(ids))
 
     def _anti_collapse(self, context: torch.Tensor, actions: torch.Tensor) -> dict[str, torch.Tensor]:
         """The usage-entropy and load-balance terms, from a selector pass on a detached C_t (psi only)."""
