@@ -295,6 +295,19 @@ def plan(task: str, tables: list[str], cameras: list[str] | None = None) -> Plan
                     False,
                 ),
                 (
+                    # Each camera's copy trained on every sample of both chunks, at the weights the
+                    # chunk-pair MAE-Diffusion row gives its one camera (1 : lambda1 : L_MAE = 1 : 2 : 1;
+                    # a copy's chunk-t share is 1/V and its L_MAE share is 1 over half the batch, so
+                    # lambda2 = 1/2). The copies then share nothing but the optimiser's clip: whether
+                    # the drawn view's half of chunk t, and L_MAE's double weight against it, cost
+                    # the copy the carry.
+                    "cf_all_per_view_indep",
+                    "counterfactual, a decoder and a phi per camera, each trained on every sample of "
+                    "both chunks",
+                    (cf, heads, copies, every, f"{m}chunk_t_views=all", f"{m}lambda2=0.5"),
+                    False,
+                ),
+                (
                     "cf_all",
                     "counterfactual, theta on every view",
                     (cf, every),
@@ -359,12 +372,20 @@ def plan(task: str, tables: list[str], cameras: list[str] | None = None) -> Plan
             # Seed 1 first for every row: its rows were the first to run, and their labels stay.
             twins = {r.key: r for r in plan(task, ["table1", "selection"], cams).rows}
             for seed in (1, 2):
-                for key in (*(f"mae_diffusion_{c}" for c in cams), "mae_select_cf_all_per_view"):
+                for key in (
+                    *(f"mae_diffusion_{c}" for c in cams),
+                    "mae_select_cf_all_per_view",
+                    "mae_select_cf_all_per_view_indep",
+                ):
                     twin = twins[key]
                     p.rows.append(
-                        replace(twin, key=f"{key}_seed{seed}", table=table,
-                                label=f"{twin.label}, training seed {seed}",
-                                args=(*twin.args, f"--seed_everything={seed}"))
+                        replace(
+                            twin,
+                            key=f"{key}_seed{seed}",
+                            table=table,
+                            label=f"{twin.label}, training seed {seed}",
+                            args=(*twin.args, f"--seed_everything={seed}"),
+                        )
                     )
         else:
             raise SystemExit(f"reproduce: unknown table {table!r}; choose from {', '.join(TABLES)}")

@@ -77,6 +77,7 @@ DecoderFactory = Callable[[int, int, int, int], ActionDecoder]
 """(context_dim, state_dim, action_dim, chunk_size) -> action decoder."""
 SelectorFactory = Callable[[int, int, int, int], ViewSelector]
 """(context_dim, action_dim, chunk_size, num_views) -> viewpoint selector."""
+CHUNK_T_VIEWS = ("drawn", "all")
 
 
 def _demo_seeds(datamodule) -> list[int] | None:
@@ -129,6 +130,11 @@ class PolicyModule(L.LightningModule):
             MV-MAE); a sample seen from another camera reaches its decoder through a detached context,
             so it trains theta only. Null (the default, the paper): every camera. L_MAE is untouched.
             A diagnostic: whether one phi serving every camera costs the camera it serves best.
+        chunk_t_views: which cameras' L_action(t) trains theta and phi with a selector: ``drawn``
+            (the default, Algorithm 1: the one view v_t drawn for the sample) or ``all`` (the mean
+            over every camera, so each camera learns chunk t from every sample; C_t for the selector
+            is still v_t's). Not the paper's; with ``phi_per_view`` and the counterfactual objective's
+            ``train_views: all`` it trains each camera's copy on every sample of both chunks.
         objective: the selector objective, ``straight_through`` (the paper) or ``counterfactual``;
             objective_args: its options.
         selector: the viewpoint selector; null for the fixed-view baselines.
@@ -167,6 +173,7 @@ class PolicyModule(L.LightningModule):
         decoder_per_view: bool = False,
         phi_per_view: bool = False,
         phi_views: list[str] | None = None,
+        chunk_t_views: str = "drawn",
         selector: SelectorFactory | None = None,
         objective: str = "straight_through",
         objective_args: dict | None = None,
@@ -215,6 +222,16 @@ class PolicyModule(L.LightningModule):
             if unknown:
                 raise ValueError(f"model.init_args.views {unknown} are not among data.cameras {self.cameras}")
         self.views = views
+        if chunk_t_views not in CHUNK_T_VIEWS:
+            raise ValueError(
+                f"model.init_args.chunk_t_views must be one of {', '.join(CHUNK_T_VIEWS)}; "
+                f"got {chunk_t_views!r}"
+            )
+        if chunk_t_views != "drawn" and selector is None:
+            raise ValueError(
+                "model.init_args.chunk_t_views applies to a policy with a selector; a fixed-view baseline "
+                f"sees its views {views} on every sample: leave it at 'drawn'"
+            )
         if phi_views is not None:
             unknown = [v for v in phi_views if v not in self.cameras]
             if unknown or not phi_views:
@@ -507,6 +524,17 @@ class PolicyModule(L.LightningModule):
         t = batch["t"].long() + offset
         return (batch["episode"].long() * 2**32 + t) * 2 + hidden.long()
 
+    def _every_view(self, raw: torch.Tensor, qpos: torch.Tensor, keys: torch.Tensor | None) -> torch.Tensor:
+        """Each camera's context (B, V, N, D) of ``raw`` (B, V, 3, H, W) uint8 with qpos (B, S), in one
+        encoder call: (B*V, 1, ...) camera-minor, back to (B, V, ...)."""
+        b, v = raw.shape[:2]
+        views = to_float(raw.reshape(b * v, 1, *raw.shape[2:]))
+        ids = torch.arange(v, device=raw.device).repeat(b)
+        keys_v = keys.repeat_interleave(v, 0) if keys is not None else None
+        out = self.observation(views, ids[:, None], qpos.repeat_interleave(v, 0), keys=keys_v)
+        out = self._phi_sees(out, ids)
+        return out.reshape(b, v, *out.shape[1:])
+
     def _next_chunk(self, batch: ChunkBatch) -> NextChunk:
         """Chunk t+T for a selector objective, with the ways to see it (contexts cached when possible)."""
         qpos, actions, is_pad, hidden = self._normalized(batch, "next_")
@@ -523,13 +551,7 @@ class PolicyModule(L.LightningModule):
             return self._phi_sees(seen, view)
 
         def contexts() -> torch.Tensor:
-            # Every camera in one encoder call: (B*V, 1, ...) camera-minor, back to (B, V, N, D).
-            views = to_float(raw.reshape(b * v, 1, *raw.shape[2:]))
-            ids = torch.arange(v, device=raw.device).repeat(b)
-            keys_v = keys.repeat_interleave(v, 0) if keys is not None else None
-            out = self.observation(views, ids[:, None], qpos.repeat_interleave(v, 0), keys=keys_v)
-            out = self._phi_sees(out, ids)
-            return out.reshape(b, v, *out.shape[1:])
+            return self._every_view(raw, qpos, keys)
 
         images = to_float(raw) if self.objective.needs_images else None
         return NextChunk(qpos, actions, is_pad, images, encode, contexts, context_of)
@@ -557,9 +579,17 @@ class PolicyModule(L.LightningModule):
         else:
             # Step 1: a uniformly drawn view v_t gives C_t and L_action(t).
             v_t = torch.randint(len(self.cameras), (b,), device=raw.device)
-            context = self.observation(to_float(raw[arange, v_t]).unsqueeze(1), v_t[:, None], qpos, keys=keys)
-            context = self._phi_sees(context, v_t)
-            out["action"], logs = self.decoder.loss(context, qpos, actions, is_pad, view=v_t)
+            if self.hparams.chunk_t_views == "all":
+                # L_action(t) from every camera (not the paper's); the selector still reads v_t's C_t.
+                every = self._every_view(raw, qpos, keys)
+                context = every[arange, v_t]
+                out["action"], logs = self._mean_over_views(every, qpos, actions, is_pad)
+            else:
+                context = self.observation(
+                    to_float(raw[arange, v_t]).unsqueeze(1), v_t[:, None], qpos, keys=keys
+                )
+                context = self._phi_sees(context, v_t)
+                out["action"], logs = self.decoder.loss(context, qpos, actions, is_pad, view=v_t)
             nxt = self._next_chunk(batch)
             choice = None
             if int(self.stage) >= 2:
@@ -613,6 +643,24 @@ class PolicyModule(L.LightningModule):
         ids = self.view_ids.expand(raw.shape[0], -1)
         context = self.observation(to_float(raw[:, self.view_ids]), ids, qpos, keys=keys)
         return self.decoder.loss(context, qpos, actions, is_pad, view=seen_camera(ids))
+
+    def _mean_over_views(
+        self, every: torch.Tensor, qpos: torch.Tensor, actions: torch.Tensor, is_pad: torch.Tensor
+    ) -> tuple[torch.Tensor, dict]:
+        """L_action of one chunk averaged over cameras, and the decoder's logs averaged likewise.
+
+        every: (B, V, N, D) each camera's context; qpos (B, S), actions (B, T, A), is_pad (B, T)
+        normalised.
+        """
+        b, v = every.shape[:2]
+        losses, logs = [], {}
+        for view in range(v):
+            seen = torch.full((b,), view, dtype=torch.long, device=every.device)
+            loss, one = self.decoder.loss(every[:, view], qpos, actions, is_pad, view=seen)
+            losses.append(loss)
+            for k, x in one.items():
+                logs[k] = logs.get(k, 0.0) + x / v
+        return torch.stack(losses).mean(), logs
 
     def _anti_collapse(self, context: torch.Tensor, actions: torch.Tensor) -> dict[str, torch.Tensor]:
         """The usage-entropy and load-balance terms, from a selector pass on a detached C_t (psi only)."""

@@ -316,7 +316,12 @@ def test_seed_rows_are_their_twins_with_only_the_training_seed_changed():
     """A seed row must be the same configuration as the row it repeats, or its spread is not seed noise."""
     twins = {r.key: r for r in reproduce.plan("box_in_bin_disturbance", ["table1", "selection"]).rows}
     seeds = reproduce.plan("box_in_bin_disturbance", ["seeds"]).rows
-    keys = ("mae_diffusion_top", "mae_diffusion_left", "mae_select_cf_all_per_view")
+    keys = (
+        "mae_diffusion_top",
+        "mae_diffusion_left",
+        "mae_select_cf_all_per_view",
+        "mae_select_cf_all_per_view_indep",
+    )
     assert [r.key for r in seeds] == [f"{k}_seed{n}" for n in (1, 2) for k in keys]
     for row in seeds:
         key, n = row.key.rsplit("_seed", 1)
@@ -342,6 +347,7 @@ def test_plan_of_the_selection_and_fast_tables():
         "mae_select_cf_all_per_view",
         "mae_select_cf_all_per_view_l1",
         "mae_select_cf_all_per_view_noclip",
+        "mae_select_cf_all_per_view_indep",
         "mae_select_cf_all",
         "mae_select_ctx",
         "mae_diffusion_top_pairs",
@@ -379,6 +385,12 @@ def test_plan_of_the_selection_and_fast_tables():
     assert {heads, copies, every} <= set(rows["mae_select_cf_all_per_view"].args)
     l1 = rows["mae_select_cf_all_per_view_l1"].args
     assert l1 == (*rows["mae_select_cf_all_per_view"].args, "--model.init_args.lambda1=1.0")
+    indep = rows["mae_select_cf_all_per_view_indep"].args
+    assert indep == (
+        *rows["mae_select_cf_all_per_view"].args,
+        "--model.init_args.chunk_t_views=all",
+        "--model.init_args.lambda2=0.5",
+    )
     pairs = rows["mae_diffusion_left_pairs"]  # Eq. 5's two chunks on one camera, no selector
     assert pairs.views == ("left",) and pairs.args == ("--data.init_args.pairs=true",)
     assert pairs.method == "mae_diffusion" and "f_mae_diffusion_left_pairs" not in rows

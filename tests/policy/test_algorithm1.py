@@ -254,6 +254,46 @@ def test_counterfactual_on_every_view_trains_every_cameras_decoder_and_phi():
         assert learns(module.observation.copies) == want
 
 
+def test_chunk_t_on_every_view_trains_every_cameras_copy_from_each_sample():
+    """chunk_t_views: all: one sample's L_action(t) trains every camera's decoder and MV-MAE copy
+    (``drawn``, the paper, trains only its drawn camera's); the selector still reads the drawn
+    view's C_t; bad values and a fixed-view baseline are refused."""
+
+    def learns(parts) -> list[bool]:
+        return [any(p.grad is not None and p.grad.abs().sum() > 0 for p in m.parameters()) for m in parts]
+
+    for chunk_t_views, many in (("all", True), ("drawn", False)):
+        torch.manual_seed(0)
+        module = make_module(
+            decoder_per_view=True, phi_per_view=True, lambda1=0.0, lambda2=0.0, chunk_t_views=chunk_t_views
+        )
+        out = module.losses(make_batch(b=1))
+        module.zero_grad(set_to_none=True)
+        out["action"].backward()
+        assert sum(learns(module.decoder.heads)) == (len(CAMERAS) if many else 1)
+        assert sum(learns(module.observation.copies)) == (len(CAMERAS) if many else 1)
+    # With the counterfactual objective in stage two the selector's input is the drawn view's C_t.
+    torch.manual_seed(1)
+    module = make_module(objective="counterfactual", chunk_t_views="all", lambda2=0.0)
+    module.set_stage(2)
+    seen = []
+    module.selector.register_forward_hook(lambda m, args, out: seen.append(args[0]))
+    torch.manual_seed(2)
+    batch = make_batch(b=3)
+    module.losses(batch)
+    torch.manual_seed(2)
+    v_t = torch.randint(len(CAMERAS), (3,))
+    qpos = module.normalizer.normalize("qpos", batch["qpos"].float())
+    drawn = module.observation(
+        batch["images"][torch.arange(3), v_t].float().div(255).unsqueeze(1), v_t[:, None], qpos
+    )
+    torch.testing.assert_close(seen[0], drawn)
+    with pytest.raises(ValueError, match="chunk_t_views must be one of drawn, all; got 'every'"):
+        make_module(chunk_t_views="every")
+    with pytest.raises(ValueError, match="chunk_t_views applies to a policy with a selector"):
+        make_module(select=False, views=[CAMERAS[0]], chunk_t_views="all")
+
+
 def test_phi_per_view_trains_each_cameras_own_mv_mae():
     """phi_per_view: every camera has its own copy of the MV-MAE, all starting from the same
     weights; a sample's action losses (chunk t and chunk t+T) train its camera's copy only, a mixed
@@ -304,8 +344,12 @@ def test_dp_select_gives_each_camera_its_own_resnet_and_decoder():
     still learns from the counterfactual comparison of the cameras."""
     torch.manual_seed(0)
     module = make_module(
-        observation="resnet", decoder_per_view=True, phi_per_view=True, objective="counterfactual",
-        lambda2=0.0, stage_two_at=1.0,
+        observation="resnet",
+        decoder_per_view=True,
+        phi_per_view=True,
+        objective="counterfactual",
+        lambda2=0.0,
+        stage_two_at=1.0,
     )
     copies = module.observation.copies
     assert len(copies) == len(CAMERAS) and not hasattr(module.observation, "mae_ids")
