@@ -24,6 +24,9 @@ With a selector (MAE-Select), a training step follows Algorithm 1 on a chunk pai
 3. o_{t+T} = y . O_{t+T}; C_{t+T} = g(f(o_{t+T}), s_{t+T}); L_action(t+T).
 4. L_total = L_action(t) + lambda1 L_action(t+T) + lambda2 L_MAE  (Eq. 5; lambda1 = 2, lambda2 = 1).
 
+With ``chunk_t_views: all`` (not the paper's) step 1's L_action(t) is the mean over every camera's
+context of o_t, while the selector still reads C_t of the drawn v_t.
+
 A fixed-view baseline trains on chunk t alone (its data has ``pairs: false``). Given chunk pairs
 (``data.pairs: true``, a diagnostic, not a paper method) it trains Eq. 5 without a selector: chunk
 t+T from the same views, at weight lambda1, on the same sample index MAE-Select uses.
