@@ -295,15 +295,16 @@ def plan(task: str, tables: list[str], cameras: list[str] | None = None) -> Plan
                     False,
                 ),
                 (
-                    # Each camera's copy trained on every sample of both chunks, at the weights the
-                    # chunk-pair MAE-Diffusion row gives its one camera (1 : lambda1 : L_MAE = 1 : 2 : 1;
-                    # a copy's chunk-t share is 1/V and its L_MAE share is 1 over half the batch, so
-                    # lambda2 = 1/2). The copies then share nothing but the optimiser's clip: whether
-                    # the drawn view's half of chunk t, and L_MAE's double weight against it, cost
-                    # the copy the carry.
+                    # Each camera's copy trained on chunk t of every sample, and in stage two on
+                    # chunk t+T of every sample (stage one draws one camera for it, as Algorithm 1
+                    # does), at the weights the chunk-pair MAE-Diffusion row gives its one camera
+                    # (1 : lambda1 : L_MAE = 1 : 2 : 1; a copy's chunk-t share is 1/V and its L_MAE
+                    # is over half the batch at weight lambda2, so lambda2 = 1/2). Whether the drawn
+                    # view's half of chunk t, and L_MAE's double weight against it, cost the copy
+                    # the carry.
                     "cf_all_per_view_indep",
-                    "counterfactual, a decoder and a phi per camera, each trained on every sample of "
-                    "both chunks",
+                    "counterfactual, a decoder and a phi per camera, theta on every view, chunk t on "
+                    "every view, lambda2 = 1/2",
                     (cf, heads, copies, every, f"{m}chunk_t_views=all", f"{m}lambda2=0.5"),
                     False,
                 ),
