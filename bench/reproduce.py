@@ -309,6 +309,24 @@ def plan(task: str, tables: list[str], cameras: list[str] | None = None) -> Plan
                     False,
                 ),
                 (
+                    # The row above with stage two from the first step, so that chunk t+T too trains
+                    # every camera's copy on every sample throughout: each copy then learns exactly
+                    # the chunk-pair MAE-Diffusion row's loss, 1 : 2 : 1, from the first step.
+                    "cf_all_per_view_indep_s2",
+                    "counterfactual, a decoder and a phi per camera, theta on every view, chunk t on "
+                    "every view, lambda2 = 1/2, stage two from the start",
+                    (
+                        cf,
+                        heads,
+                        copies,
+                        every,
+                        f"{m}chunk_t_views=all",
+                        f"{m}lambda2=0.5",
+                        f"{m}stage_two_at=0.0",
+                    ),
+                    False,
+                ),
+                (
                     "cf_all",
                     "counterfactual, theta on every view",
                     (cf, every),
@@ -377,6 +395,7 @@ def plan(task: str, tables: list[str], cameras: list[str] | None = None) -> Plan
                     *(f"mae_diffusion_{c}" for c in cams),
                     "mae_select_cf_all_per_view",
                     "mae_select_cf_all_per_view_indep",
+                    "mae_select_cf_all_per_view_indep_s2",
                 ):
                     twin = twins[key]
                     p.rows.append(

@@ -321,6 +321,7 @@ def test_seed_rows_are_their_twins_with_only_the_training_seed_changed():
         "mae_diffusion_left",
         "mae_select_cf_all_per_view",
         "mae_select_cf_all_per_view_indep",
+        "mae_select_cf_all_per_view_indep_s2",
     )
     assert [r.key for r in seeds] == [f"{k}_seed{n}" for n in (1, 2) for k in keys]
     for row in seeds:
@@ -348,6 +349,7 @@ def test_plan_of_the_selection_and_fast_tables():
         "mae_select_cf_all_per_view_l1",
         "mae_select_cf_all_per_view_noclip",
         "mae_select_cf_all_per_view_indep",
+        "mae_select_cf_all_per_view_indep_s2",
         "mae_select_cf_all",
         "mae_select_ctx",
         "mae_diffusion_top_pairs",
@@ -391,6 +393,8 @@ def test_plan_of_the_selection_and_fast_tables():
         "--model.init_args.chunk_t_views=all",
         "--model.init_args.lambda2=0.5",
     )
+    s2 = rows["mae_select_cf_all_per_view_indep_s2"].args
+    assert s2 == (*indep, "--model.init_args.stage_two_at=0.0")
     pairs = rows["mae_diffusion_left_pairs"]  # Eq. 5's two chunks on one camera, no selector
     assert pairs.views == ("left",) and pairs.args == ("--data.init_args.pairs=true",)
     assert pairs.method == "mae_diffusion" and "f_mae_diffusion_left_pairs" not in rows
