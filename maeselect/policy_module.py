@@ -137,7 +137,8 @@ class PolicyModule(L.LightningModule):
             (the default, Algorithm 1: the one view v_t drawn for the sample) or ``all`` (the mean
             over every camera, so each camera learns chunk t from every sample; C_t for the selector
             is still v_t's). Not the paper's; with ``phi_per_view`` and the counterfactual objective's
-            ``train_views: all`` it trains each camera's copy on every sample of both chunks.
+            ``train_views: all`` it trains each camera's copy on every sample's chunk t, and in stage
+            two on every sample's chunk t+T too (stage one draws one camera for chunk t+T).
         objective: the selector objective, ``straight_through`` (the paper) or ``counterfactual``;
             objective_args: its options.
         selector: the viewpoint selector; null for the fixed-view baselines.
