@@ -528,6 +528,15 @@ class PolicyModule(L.LightningModule):
         t = batch["t"].long() + offset
         return (batch["episode"].long() * 2**32 + t) * 2 + hidden.long()
 
+    def _one_view(
+        self, raw: torch.Tensor, view: torch.Tensor, qpos: torch.Tensor, keys: torch.Tensor | None
+    ) -> torch.Tensor:
+        """Each sample's context (B, N, D) from its camera ``view`` (B,) of ``raw`` (B, V, 3, H, W)
+        uint8, with qpos (B, S)."""
+        arange = torch.arange(raw.shape[0], device=raw.device)
+        seen = self.observation(to_float(raw[arange, view]).unsqueeze(1), view[:, None], qpos, keys=keys)
+        return self._phi_sees(seen, view)
+
     def _every_view(self, raw: torch.Tensor, qpos: torch.Tensor, keys: torch.Tensor | None) -> torch.Tensor:
         """Each camera's context (B, V, N, D) of ``raw`` (B, V, 3, H, W) uint8 with qpos (B, S), in one
         encoder call: (B*V, 1, ...) camera-minor, back to (B, V, ...)."""
@@ -544,15 +553,12 @@ class PolicyModule(L.LightningModule):
         qpos, actions, is_pad, hidden = self._normalized(batch, "next_")
         keys = self._frame_keys(batch, int(self.hparams.chunk_size), hidden)
         raw = batch["next_images"]  # (B, V, 3, H, W) uint8
-        b, v = raw.shape[:2]
-        arange = torch.arange(b, device=raw.device)
 
         def encode(views: torch.Tensor, view: torch.Tensor) -> torch.Tensor:
             return self.observation(views, view[:, None], qpos)
 
         def context_of(view: torch.Tensor) -> torch.Tensor:
-            seen = self.observation(to_float(raw[arange, view]).unsqueeze(1), view[:, None], qpos, keys=keys)
-            return self._phi_sees(seen, view)
+            return self._one_view(raw, view, qpos, keys)
 
         def contexts() -> torch.Tensor:
             return self._every_view(raw, qpos, keys)
@@ -589,10 +595,7 @@ class PolicyModule(L.LightningModule):
                 context = every[arange, v_t]
                 out["action"], logs = self._mean_over_views(every, qpos, actions, is_pad)
             else:
-                context = self.observation(
-                    to_float(raw[arange, v_t]).unsqueeze(1), v_t[:, None], qpos, keys=keys
-                )
-                context = self._phi_sees(context, v_t)
+                context = self._one_view(raw, v_t, qpos, keys)
                 out["action"], logs = self.decoder.loss(context, qpos, actions, is_pad, view=v_t)
             nxt = self._next_chunk(batch)
             choice = None
