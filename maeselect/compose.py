@@ -51,19 +51,126 @@ def _normalizer_keys(ckpt: dict) -> list[str]:
     return [key for key in ckpt["state_dict"] if key.startswith("normalizer.")]
 
 
-def _moved(state: dict, camera: int) -> dict:
+COPY_PREFIXES = (
+    ("observation.", "observation.copies.{v}."),
+    ("decoder.", "decoder.heads.{v}."),
+    ("ema.0-", "ema.0-copies-{v}-"),  # EMA of networks()[0], the observation encoder
+    ("ema.1-", "ema.1-heads-{v}-"),  # networks()[1], the decoder
+)
+"""Where a one-camera policy's entries live in a per-camera policy's state dict, as copy ``v``."""
+
+
+def as_copy(state: dict, camera: int) -> dict:
     """A one-camera state dict's encoder, decoder and EMA entries under per-camera copy ``camera``."""
     out = {}
     for key, value in state.items():
-        if key.startswith("observation."):
-            out[f"observation.copies.{camera}.{key[len('observation.'):]}"] = value
-        elif key.startswith("decoder."):
-            out[f"decoder.heads.{camera}.{key[len('decoder.'):]}"] = value
-        elif key.startswith("ema.0-"):  # EMA of networks()[0], the observation encoder
-            out[f"ema.0-copies-{camera}-{key[len('ema.0-'):]}"] = value
-        elif key.startswith("ema.1-"):  # networks()[1], the decoder
-            out[f"ema.1-heads-{camera}-{key[len('ema.1-'):]}"] = value
+        for alone, copied in COPY_PREFIXES:
+            if key.startswith(alone):
+                out[copied.format(v=camera) + key[len(alone) :]] = value
+                break
     return out
+
+
+def from_copy(state: dict, camera: int) -> dict:
+    """Per-camera copy ``camera``'s entries of a per-camera state dict, as a one-camera state dict's."""
+    out = {}
+    for key, value in state.items():
+        for alone, copied in COPY_PREFIXES:
+            prefix = copied.format(v=camera)
+            if key.startswith(prefix):
+                out[alone + key[len(prefix) :]] = value
+                break
+    return out
+
+
+def _options(ckpt: dict) -> dict:
+    """A checkpoint's module options (its hyper-parameters), to change and record."""
+    config = copy.deepcopy(ckpt["hyper_parameters"])
+    config.pop("_instantiator", None)
+    return config
+
+
+def _build(config: dict, ckpt: dict, seed: int = 0):
+    """A module of ``config``, with no MV-MAE pretraining file read when ``ckpt`` records the
+    MV-MAE's architecture (its weights come from the state dict, loaded next)."""
+    import warnings
+
+    from lightning.pytorch.cli import instantiate_module
+
+    from maeselect.policy_module import PolicyModule
+
+    mvmae = ckpt.get("maeselect", {}).get("mvmae_config")
+    if mvmae is not None:
+        drop = ("image_size", "state_dim")  # the policy module supplies these itself
+        config = {**config, "mae_ckpt": None, "mvmae": {k: v for k, v in mvmae.items() if k not in drop}}
+    torch.manual_seed(seed)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="MV-MAE is freshly initialised")
+        return instantiate_module(PolicyModule, config)
+
+
+def _record(ckpt: dict, module, config: dict, **extra) -> dict:
+    """A checkpoint dict (for ``torch.save``) of ``module`` built from ``config``."""
+    ours = ckpt.get("maeselect", {})
+    keep = {k: ours[k] for k in ("mvmae_config", "mae_cameras") if k in ours}
+    return {
+        "state_dict": module.state_dict(),
+        "hyper_parameters": {**config, "_instantiator": ckpt["hyper_parameters"].get("_instantiator")},
+        "pytorch-lightning_version": ckpt.get("pytorch-lightning_version"),
+        "epoch": 0,
+        "global_step": 0,
+        "maeselect": {**keep, "spec": module.spec(), **extra},
+    }
+
+
+def extract(path: str | Path, camera: str) -> dict:
+    """Camera ``camera``'s copy of a per-camera policy (``phi_per_view`` and ``decoder_per_view``) as
+    a one-camera checkpoint (a dict to ``torch.save``): its encoder, decoder and EMA weights under a
+    policy that sees that camera alone, as MAE-Diffusion or Diffusion Policy on it does.
+
+    With :func:`compose`, the inverse: it asks whether a copy's weights, or the code that trained and
+    runs them, decide how the copy acts. Raises :class:`CheckpointError` naming the file and what
+    does not fit.
+    """
+    path = Path(path)
+    ckpt = _load(path)
+    hp = ckpt["hyper_parameters"]
+    cameras = list(hp["cameras"])
+    if not (hp.get("phi_per_view") and hp.get("decoder_per_view")):
+        raise CheckpointError(
+            f"extract: {path} has no per-camera copies (model.init_args.phi_per_view and "
+            f"decoder_per_view are {hp.get('phi_per_view')}, {hp.get('decoder_per_view')}; both must be true)"
+        )
+    if camera not in cameras:
+        raise CheckpointError(f"extract: camera {camera!r} is not among {path}'s cameras {cameras}")
+    config = _options(ckpt)
+    config.update(
+        views=[camera],
+        decoder_per_view=False,
+        phi_per_view=False,
+        phi_views=None,
+        chunk_t_views="drawn",
+        selector=None,
+        objective="straight_through",
+        objective_args=None,
+    )
+    module = _build(config, ckpt)
+    state = module.state_dict()
+    taken = from_copy(ckpt["state_dict"], cameras.index(camera))
+    wanted = set(from_copy(as_copy(state, 0), 0))
+    if set(taken) != wanted:
+        odd = sorted(set(taken) ^ wanted)[:3]
+        raise CheckpointError(f"extract: {path}'s copy of {camera!r} does not fit a one-camera policy: {odd}")
+    state.update(taken)
+    state.update({key: ckpt["state_dict"][key] for key in _normalizer_keys(ckpt)})
+    module.load_state_dict(state)
+    return _record(
+        ckpt,
+        module,
+        config,
+        train_seeds=ckpt.get("maeselect", {}).get("train_seeds"),
+        extracted_from={camera: str(path)},
+    )
 
 
 def compose(ckpts: dict[str, str | Path], selector: dict | None = None, seed: int = 0) -> dict:
@@ -77,10 +184,6 @@ def compose(ckpts: dict[str, str | Path], selector: dict | None = None, seed: in
     Raises:
         CheckpointError: naming the file and the setting that does not fit.
     """
-    from lightning.pytorch.cli import instantiate_module
-
-    from maeselect.policy_module import PolicyModule
-
     loaded = {cam: (Path(p), _load(Path(p))) for cam, p in ckpts.items()}
     first_path, first = next(iter(loaded.values()))
     hp = first["hyper_parameters"]
@@ -112,8 +215,7 @@ def compose(ckpts: dict[str, str | Path], selector: dict | None = None, seed: in
                     f"compose: {path} and {first_path} were trained on different data ({key} differs)"
                 )
 
-    config = copy.deepcopy(hp)
-    config.pop("_instantiator", None)
+    config = _options(first)
     config.update(
         views=None,
         decoder_per_view=True,
@@ -122,12 +224,11 @@ def compose(ckpts: dict[str, str | Path], selector: dict | None = None, seed: in
         objective="counterfactual",
         objective_args={"train_views": "all"},
     )
-    torch.manual_seed(seed)
-    module = instantiate_module(PolicyModule, config)
+    module = _build(config, first, seed)
     module.set_stage(2)
     state = module.state_dict()
     for cam, (_, ckpt) in loaded.items():
-        moved = _moved(ckpt["state_dict"], cameras.index(cam))
+        moved = as_copy(ckpt["state_dict"], cameras.index(cam))
         absent = sorted(set(moved) - set(state))[:3]
         if absent:
             raise CheckpointError(f"compose: {ckpts[cam]} has weights the composed policy lacks: {absent}")
@@ -135,18 +236,13 @@ def compose(ckpts: dict[str, str | Path], selector: dict | None = None, seed: in
     state.update({key: first["state_dict"][key] for key in _normalizer_keys(first)})
     module.load_state_dict(state)
     seeds = [ckpt.get("maeselect", {}).get("train_seeds") for _, ckpt in loaded.values()]
-    return {
-        "state_dict": module.state_dict(),
-        "hyper_parameters": {**config, "_instantiator": hp.get("_instantiator")},
-        "pytorch-lightning_version": first.get("pytorch-lightning_version"),
-        "epoch": 0,
-        "global_step": 0,
-        "maeselect": {
-            "train_seeds": seeds[0] if all(s == seeds[0] for s in seeds) else None,
-            "spec": module.spec(),
-            "composed_from": {cam: str(path) for cam, (path, _) in loaded.items()},
-        },
-    }
+    return _record(
+        first,
+        module,
+        config,
+        train_seeds=seeds[0] if all(s == seeds[0] for s in seeds) else None,
+        composed_from={cam: str(path) for cam, (path, _) in loaded.items()},
+    )
 
 
 def save(checkpoint: dict, out: str | Path) -> Path:

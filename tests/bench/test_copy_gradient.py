@@ -1,0 +1,122 @@
+"""bench/copy_gradient.py on real (tiny) checkpoints: a per-camera MAE-Select and MAE-Diffusion on one
+camera, trained by Lightning on real demonstrations."""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import sys
+from pathlib import Path
+
+import lightning as L
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "bench"))
+sys.path.insert(0, str(ROOT / "tests" / "policy"))
+
+import copy_gradient  # noqa: E402
+from policy_parts import TINY_MAE  # noqa: E402
+
+SIZE = 32
+
+
+@pytest.fixture(scope="module")
+def ckpts(tmp_path_factory):
+    from maeselect.data import ChunkDataModule
+    from maeselect.models.decoders.diffusion import DiffusionDecoder
+    from maeselect.models.selector import ViewSelector
+    from maeselect.policy_module import PolicyModule
+    from maeselect.sim.collect import collect
+
+    tmp = tmp_path_factory.mktemp("copygrad")
+    collect(
+        "box_in_bin",
+        tmp / "data",
+        episodes=3,
+        cameras=["top", "left"],
+        image_size=SIZE,
+        seed=0,
+        progress=False,
+    )
+    linked = dict(cameras=["top", "left"], chunk_size=20, image_size=SIZE, task="box_in_bin")
+    data = dict(
+        data_dir=str(tmp / "data"), batch_size=8, num_workers=0, val_fraction=0.34, pairs=True, **linked
+    )
+    common = dict(
+        decoder=functools.partial(DiffusionDecoder, hidden_dim=32, layers=1, heads=2, num_inference_steps=3),
+        mvmae=TINY_MAE,
+        frame_size=SIZE,
+        state_dim=7,
+        action_dim=7,
+        warmup_steps=2,
+        **linked,
+    )
+    modules = {
+        "joint": PolicyModule(
+            selector=functools.partial(ViewSelector, hidden=32, depth=1, heads=2),
+            objective="counterfactual",
+            objective_args={"train_views": "all"},
+            decoder_per_view=True,
+            phi_per_view=True,
+            chunk_t_views="all",
+            lambda2=0.5,
+            stage_two_at=0.0,
+            **common,
+        ),
+        "one": PolicyModule(views=["left"], **common),
+    }
+    out = {}
+    for name, module in modules.items():
+        L.seed_everything(0)
+        trainer = L.Trainer(
+            max_epochs=1,
+            limit_train_batches=2,
+            limit_val_batches=1,
+            logger=False,
+            enable_progress_bar=False,
+            enable_model_summary=False,
+            num_sanity_val_steps=0,
+            default_root_dir=tmp / name,
+        )
+        trainer.fit(module, ChunkDataModule(**data))
+        out[name] = tmp / name / "version_0" / "checkpoints" / "last.ckpt"
+        out[name].parent.mkdir(parents=True)
+        trainer.save_checkpoint(out[name])
+    config = tmp / "joint" / "version_0" / "config.yaml"
+    config.write_text(yaml.safe_dump({"data": {"init_args": data}, "trainer": {"gradient_clip_val": 1.0}}))
+    return out
+
+
+def test_copy_gradient_compares_each_term_and_part_against_its_expected_share(ckpts, tmp_path, monkeypatch):
+    monkeypatch.setattr(copy_gradient, "RESULTS", tmp_path)
+    args = ["--joint", str(ckpts["joint"]), "--one", str(ckpts["one"]), "--camera", "left"]
+    assert copy_gradient.main([*args, "--batches", "1", "--draws", "4", "--name", "t"]) == 0
+    report = json.loads((tmp_path / "copy_gradient_box_in_bin_t.json").read_text())
+    assert report["joint_stage"] == 2 and report["draws"] == 4 and report["command"].endswith("--name t")
+    (batch,) = report["per_batch"]
+    # Each copy's action terms are means over the two cameras; lambda2 1/2 against 1: half of each.
+    assert set(batch) == {"action", "next_action", "mae", "total"}
+    for parts in batch.values():
+        assert set(parts) <= {"encoder", "mae_decoder", "action_decoder"} and "encoder" in parts
+        for p in parts.values():
+            assert p["expected"] == 0.5
+            assert p["ratio"] > 0 and math.isfinite(p["ratio"]) and -1 <= p["cosine"] <= 1
+            assert p["snr"]["copy"] > 0 and p["snr"]["one"] > 0
+    assert "mae_decoder" in batch["mae"] and "action_decoder" not in batch["mae"]  # L_MAE never acts
+    assert 0 < report["clip"]["copy"] <= 1 and 0 < report["clip"]["one"] <= 1
+
+
+def test_copy_gradient_refuses_a_one_camera_policy_of_another_camera(ckpts):
+    args = ["--joint", str(ckpts["joint"]), "--one", str(ckpts["one"]), "--camera", "top"]
+    with pytest.raises(SystemExit, match="--one must see it alone"):
+        copy_gradient.main(args)
+
+
+def test_parts_of_a_one_camera_policy():
+    assert copy_gradient.part("decoder.denoiser.head.weight") == "action_decoder"
+    assert copy_gradient.part("observation.mae.decoder_blocks.0.attn.qkv.weight") == "mae_decoder"
+    assert copy_gradient.part("observation.mae.mask_token") == "mae_decoder"
+    assert copy_gradient.part("observation.mae.blocks.0.attn.qkv.weight") == "encoder"
