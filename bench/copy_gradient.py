@@ -9,8 +9,8 @@ one-camera policies make (BENCHMARKS.md).
 
 This measures the gradients themselves. Both modules get the same weights: ``--one``'s (its EMA
 weights, the ones evaluated), or with ``--at`` another one-camera checkpoint's (the copy itself,
-taken out by ``bench/copy_swap.py``), also put into ``--joint``'s copy of ``--camera``. On the same training
-batches (``--joint``'s run configuration) and ``--draws`` draws of the training noise each
+taken out by ``bench/copy_swap.py``), also put into ``--joint``'s copy of ``--camera``. On the same
+training batches (``--joint``'s run configuration) and ``--draws`` draws of the training noise each
 (diffusion noise and steps, dropout, state dropout), for every loss term and part of the policy
 (the MV-MAE encoder, its reconstruction decoder, the action decoder):
 
@@ -207,6 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--joint", required=True, help="a per-camera MAE-Select checkpoint")
     ap.add_argument("--one", required=True, help="a policy of --camera alone, same task and sizes")
     ap.add_argument("--camera", required=True)
+    ap.add_argument("--at", help="take both policies' weights from this one-camera checkpoint (--one's)")
     ap.add_argument(
         "--config", help="the run configuration whose data to use (default: --joint's config.yaml)"
     )

@@ -396,6 +396,9 @@ def plan(task: str, tables: list[str], cameras: list[str] | None = None) -> Plan
                     "mae_select_cf_all_per_view",
                     "mae_select_cf_all_per_view_indep",
                     "mae_select_cf_all_per_view_indep_s2",
+                    # Eq. 5's chunk pairs on one camera: the loss each copy above learns, without
+                    # a second copy. Whether it carries over seeds as MAE-Diffusion does.
+                    *(f"mae_diffusion_{c}_pairs" for c in cams),
                 ):
                     twin = twins[key]
                     p.rows.append(

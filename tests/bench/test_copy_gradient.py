@@ -105,6 +105,7 @@ def test_copy_gradient_compares_each_term_and_part_against_its_expected_share(ck
             assert p["expected"] == 0.5
             assert p["ratio"] > 0 and math.isfinite(p["ratio"]) and -1 <= p["cosine"] <= 1
             assert p["snr"]["copy"] > 0 and p["snr"]["one"] > 0
+    assert report["at"] == str(ckpts["one"])
     assert "mae_decoder" in batch["mae"] and "action_decoder" not in batch["mae"]  # L_MAE never acts
     assert 0 < report["clip"]["copy"] <= 1 and 0 < report["clip"]["one"] <= 1
 
@@ -120,3 +121,9 @@ def test_parts_of_a_one_camera_policy():
     assert copy_gradient.part("observation.mae.decoder_blocks.0.attn.qkv.weight") == "mae_decoder"
     assert copy_gradient.part("observation.mae.mask_token") == "mae_decoder"
     assert copy_gradient.part("observation.mae.blocks.0.attn.qkv.weight") == "encoder"
+
+
+def test_copy_gradient_at_other_weights_needs_a_policy_of_that_camera_alone(ckpts):
+    args = ["--joint", str(ckpts["joint"]), "--one", str(ckpts["one"]), "--camera", "left"]
+    with pytest.raises(SystemExit, match="a policy of 'left' alone"):
+        copy_gradient.main([*args, "--at", str(ckpts["joint"])])

@@ -322,6 +322,8 @@ def test_seed_rows_are_their_twins_with_only_the_training_seed_changed():
         "mae_select_cf_all_per_view",
         "mae_select_cf_all_per_view_indep",
         "mae_select_cf_all_per_view_indep_s2",
+        "mae_diffusion_top_pairs",
+        "mae_diffusion_left_pairs",
     )
     assert [r.key for r in seeds] == [f"{k}_seed{n}" for n in (1, 2) for k in keys]
     for row in seeds:
