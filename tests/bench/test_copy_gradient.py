@@ -3,13 +3,11 @@ camera, trained by Lightning on real demonstrations."""
 
 from __future__ import annotations
 
-import functools
 import json
 import math
 import sys
 from pathlib import Path
 
-import lightning as L
 import pytest
 import yaml
 
@@ -18,45 +16,17 @@ sys.path.insert(0, str(ROOT / "bench"))
 sys.path.insert(0, str(ROOT / "tests" / "policy"))
 
 import copy_gradient  # noqa: E402
-from policy_parts import TINY_MAE  # noqa: E402
-
-SIZE = 32
+from policy_parts import bin_data_args, bin_module, collect_bin, fit_tiny  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def ckpts(tmp_path_factory):
     from maeselect.data import ChunkDataModule
-    from maeselect.models.decoders.diffusion import DiffusionDecoder
-    from maeselect.models.selector import ViewSelector
-    from maeselect.policy_module import PolicyModule
-    from maeselect.sim.collect import collect
 
     tmp = tmp_path_factory.mktemp("copygrad")
-    collect(
-        "box_in_bin",
-        tmp / "data",
-        episodes=3,
-        cameras=["top", "left"],
-        image_size=SIZE,
-        seed=0,
-        progress=False,
-    )
-    linked = dict(cameras=["top", "left"], chunk_size=20, image_size=SIZE, task="box_in_bin")
-    data = dict(
-        data_dir=str(tmp / "data"), batch_size=8, num_workers=0, val_fraction=0.34, pairs=True, **linked
-    )
-    common = dict(
-        decoder=functools.partial(DiffusionDecoder, hidden_dim=32, layers=1, heads=2, num_inference_steps=3),
-        mvmae=TINY_MAE,
-        frame_size=SIZE,
-        state_dim=7,
-        action_dim=7,
-        warmup_steps=2,
-        **linked,
-    )
+    data = bin_data_args(collect_bin(tmp / "data"))
     modules = {
-        "joint": PolicyModule(
-            selector=functools.partial(ViewSelector, hidden=32, depth=1, heads=2),
+        "joint": bin_module(
             objective="counterfactual",
             objective_args={"train_views": "all"},
             decoder_per_view=True,
@@ -64,28 +34,11 @@ def ckpts(tmp_path_factory):
             chunk_t_views="all",
             lambda2=0.5,
             stage_two_at=0.0,
-            **common,
         ),
-        "one": PolicyModule(views=["left"], **common),
+        "one": bin_module(selector=None, views=["left"]),
     }
-    out = {}
-    for name, module in modules.items():
-        L.seed_everything(0)
-        trainer = L.Trainer(
-            max_epochs=1,
-            limit_train_batches=2,
-            limit_val_batches=1,
-            logger=False,
-            enable_progress_bar=False,
-            enable_model_summary=False,
-            num_sanity_val_steps=0,
-            default_root_dir=tmp / name,
-        )
-        trainer.fit(module, ChunkDataModule(**data))
-        out[name] = tmp / name / "version_0" / "checkpoints" / "last.ckpt"
-        out[name].parent.mkdir(parents=True)
-        trainer.save_checkpoint(out[name])
-    config = tmp / "joint" / "version_0" / "config.yaml"
+    out = {name: fit_tiny(module, ChunkDataModule(**data), tmp / name) for name, module in modules.items()}
+    config = out["joint"].parents[1] / "config.yaml"
     config.write_text(yaml.safe_dump({"data": {"init_args": data}, "trainer": {"gradient_clip_val": 1.0}}))
     return out
 

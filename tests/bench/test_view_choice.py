@@ -3,12 +3,10 @@ held-out demonstrations and real closed-loop episodes."""
 
 from __future__ import annotations
 
-import functools
 import json
 import sys
 from pathlib import Path
 
-import lightning as L
 import numpy as np
 import pytest
 
@@ -21,60 +19,17 @@ import phase_error  # noqa: E402
 import selector_rollouts  # noqa: E402
 import view_oracle  # noqa: E402
 import view_schedule  # noqa: E402
-from policy_parts import TINY_MAE  # noqa: E402
+from policy_parts import bin_datamodule, bin_module, collect_bin, fit_tiny  # noqa: E402
 
 SIZE = 32
 
 
 @pytest.fixture(scope="module")
 def ckpt(tmp_path_factory):
-    from maeselect.data import ChunkDataModule
-    from maeselect.models.decoders.diffusion import DiffusionDecoder
-    from maeselect.models.selector import ViewSelector
-    from maeselect.policy_module import PolicyModule
-    from maeselect.sim.collect import collect
-
     tmp = tmp_path_factory.mktemp("viewchoice")
-    collect(
-        "box_in_bin",
-        tmp / "data",
-        episodes=3,
-        cameras=["top", "left"],
-        image_size=SIZE,
-        seed=0,
-        progress=False,
-    )
-    linked = dict(cameras=["top", "left"], chunk_size=20, image_size=SIZE, task="box_in_bin")
-    dm = ChunkDataModule(
-        str(tmp / "data"), batch_size=8, num_workers=0, val_fraction=0.34, pairs=True, **linked
-    )
-    module = PolicyModule(
-        decoder=functools.partial(DiffusionDecoder, hidden_dim=32, layers=1, heads=2, num_inference_steps=3),
-        mvmae=TINY_MAE,
-        selector=functools.partial(ViewSelector, hidden=32, depth=1, heads=2),
-        objective="counterfactual",
-        stage_two_at=0.5,
-        frame_size=SIZE,
-        state_dim=7,
-        action_dim=7,
-        warmup_steps=2,
-        **linked,
-    )
-    L.seed_everything(0)
-    trainer = L.Trainer(
-        max_epochs=2,
-        limit_train_batches=2,
-        limit_val_batches=1,
-        logger=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        num_sanity_val_steps=0,
-        default_root_dir=tmp,
-    )
-    trainer.fit(module, dm)
-    path = tmp / "runs" / "tiny" / "version_0" / "checkpoints" / "last.ckpt"
-    path.parent.mkdir(parents=True)
-    trainer.save_checkpoint(path)
+    module = bin_module(objective="counterfactual", stage_two_at=0.5)
+    dm = bin_datamodule(collect_bin(tmp / "data"))
+    path = fit_tiny(module, dm, tmp, epochs=2)
     return path, tmp
 
 

@@ -82,3 +82,102 @@ def make_batch(b: int = 4, seed: int = 0, pairs: bool = True) -> dict:
             next_is_pad=torch.zeros(b, T, dtype=torch.bool),
         )
     return batch
+
+
+BIN_SIZE = 32
+"""Frame size of the tiny box_in_bin runs below."""
+
+
+def collect_bin(out, episodes: int = 3):
+    """Collect ``episodes`` real box_in_bin demonstrations (top and left, 32 px) into ``out``."""
+    from maeselect.sim.collect import collect
+
+    collect(
+        "box_in_bin",
+        out,
+        episodes=episodes,
+        cameras=CAMERAS,
+        image_size=BIN_SIZE,
+        seed=0,
+        workers=1,
+        progress=False,
+    )
+    return out
+
+
+def bin_data_args(data_dir, pairs: bool = True, chunk: int = 20) -> dict:
+    """ChunkDataModule options for the demonstrations of :func:`collect_bin`."""
+    return dict(
+        data_dir=str(data_dir),
+        cameras=CAMERAS,
+        chunk_size=chunk,
+        image_size=BIN_SIZE,
+        batch_size=8,
+        num_workers=0,
+        val_fraction=0.34,
+        pairs=pairs,
+        task="box_in_bin",
+    )
+
+
+def bin_datamodule(data_dir, pairs: bool = True, chunk: int = 20):
+    from maeselect.data import ChunkDataModule
+
+    return ChunkDataModule(**bin_data_args(data_dir, pairs, chunk))
+
+
+def bin_module(**kw) -> PolicyModule:
+    """A tiny MAE-Select (MV-MAE, diffusion, selector) for the demonstrations of :func:`collect_bin`;
+    ``kw`` overrides any option (``selector=None, views=[...]`` for a fixed-view policy)."""
+    options = dict(
+        decoder=functools.partial(
+            DiffusionDecoder, hidden_dim=32, layers=1, heads=2, dropout=0.0, num_inference_steps=3
+        ),
+        observation="mae_context",
+        mvmae=TINY_MAE,
+        selector=functools.partial(ViewSelector, hidden=32, depth=1, heads=2),
+        cameras=CAMERAS,
+        chunk_size=20,
+        image_size=BIN_SIZE,
+        frame_size=BIN_SIZE,
+        task="box_in_bin",
+        state_dim=7,
+        action_dim=7,
+        warmup_steps=2,
+    )
+    return PolicyModule(**{**options, **kw})
+
+
+def tiny_trainer(root, epochs: int, callbacks=(), **kw):
+    """A real Lightning trainer for two batches an epoch, no logger or bars."""
+    import lightning as L
+
+    return L.Trainer(
+        max_epochs=epochs,
+        limit_train_batches=2,
+        limit_val_batches=1,
+        logger=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        default_root_dir=root,
+        callbacks=list(callbacks),
+        num_sanity_val_steps=0,
+        **kw,
+    )
+
+
+def fit_tiny(module: PolicyModule, datamodule, root, epochs: int = 1):
+    """Fit ``module`` with :func:`tiny_trainer` and save it in a run's layout,
+    ``<root>/runs/tiny/version_0/checkpoints/last.ckpt`` (what the bench scripts name their results
+    after); returns that path."""
+    from pathlib import Path
+
+    import lightning as L
+
+    L.seed_everything(0)
+    trainer = tiny_trainer(root, epochs)
+    trainer.fit(module, datamodule)
+    path = Path(root) / "runs" / "tiny" / "version_0" / "checkpoints" / "last.ckpt"
+    path.parent.mkdir(parents=True)
+    trainer.save_checkpoint(path)
+    return path

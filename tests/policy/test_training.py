@@ -8,11 +8,13 @@ import numpy as np
 import pytest
 import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
-from policy_parts import TINY_MAE, make_module  # noqa: F401
+from policy_parts import TINY_MAE, collect_bin, make_module  # noqa: F401
+from policy_parts import bin_datamodule as datamodule
+from policy_parts import bin_module as sim_module
+from policy_parts import tiny_trainer as trainer
 
 from maeselect.checkpoints import CheckpointError
 from maeselect.contract import Observation
-from maeselect.data import ChunkDataModule
 from maeselect.policy import CheckpointPolicy
 
 SIZE = 32
@@ -20,60 +22,7 @@ SIZE = 32
 
 @pytest.fixture(scope="session")
 def bin_data(tmp_path_factory):
-    from maeselect.sim.collect import collect
-
-    out = tmp_path_factory.mktemp("box_in_bin")
-    collect(
-        "box_in_bin",
-        out,
-        episodes=3,
-        cameras=["top", "left"],
-        image_size=SIZE,
-        seed=0,
-        workers=1,
-        progress=False,
-    )
-    return out
-
-
-def datamodule(data_dir, pairs=True, chunk=20):
-    return ChunkDataModule(
-        str(data_dir),
-        cameras=["top", "left"],
-        chunk_size=chunk,
-        image_size=SIZE,
-        batch_size=8,
-        num_workers=0,
-        val_fraction=0.34,
-        pairs=pairs,
-        task="box_in_bin",
-    )
-
-
-def sim_module(**kw):
-    import functools
-
-    from maeselect.models.decoders.diffusion import DiffusionDecoder
-    from maeselect.models.selector import ViewSelector
-    from maeselect.policy_module import PolicyModule
-
-    return PolicyModule(
-        decoder=functools.partial(
-            DiffusionDecoder, hidden_dim=32, layers=1, heads=2, dropout=0.0, num_inference_steps=3
-        ),
-        observation="mae_context",
-        mvmae=TINY_MAE,
-        selector=functools.partial(ViewSelector, hidden=32, depth=1, heads=2),
-        cameras=["top", "left"],
-        chunk_size=20,
-        image_size=SIZE,
-        frame_size=SIZE,
-        task="box_in_bin",
-        state_dim=7,
-        action_dim=7,
-        warmup_steps=2,
-        **kw,
-    )
+    return collect_bin(tmp_path_factory.mktemp("box_in_bin"))
 
 
 class StageRecorder(L.Callback):
@@ -85,21 +34,6 @@ class StageRecorder(L.Callback):
             return
         self.stages.append(int(pl_module.stage))
         self.frozen.append(not any(p.requires_grad for p in pl_module.selector.parameters()))
-
-
-def trainer(tmp_path, epochs, callbacks=(), **kw):
-    return L.Trainer(
-        max_epochs=epochs,
-        limit_train_batches=2,
-        limit_val_batches=1,
-        logger=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        default_root_dir=tmp_path,
-        callbacks=list(callbacks),
-        num_sanity_val_steps=0,
-        **kw,
-    )
 
 
 def test_stage_two_starts_at_half_the_epochs_and_survives_resume(bin_data, tmp_path):
