@@ -15,6 +15,11 @@ with the closed-loop stage (``bench/selector_rollouts.py``), which leaves the po
 Every input must be a one-camera policy of the same task, camera set, sizes, observation encoder
 and decoder, trained on the same demonstrations (equal normalisation statistics), and together
 they must cover every camera. Not the paper's method.
+
+:func:`extract` goes the other way: one camera's copy of a per-camera policy (MAE-Select with
+``phi_per_view`` and ``decoder_per_view``, or DP-Select) as a checkpoint that sees that camera
+alone. ``bench/copy_swap.py`` uses both to ask whether a copy's weights, or the per-camera policy
+around them, decide how it acts.
 """
 
 from __future__ import annotations
