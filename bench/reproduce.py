@@ -369,6 +369,30 @@ def plan(task: str, tables: list[str], cameras: list[str] | None = None) -> Plan
                     )
                     for c in cams
                 ]
+                # Which part of the pairs costs the one-camera policy its own start (issue 18): the
+                # pairs' sample index alone (its 7% fewer chunk starts; lambda1 = 0 leaves chunk t+T
+                # out), or the action terms' weight against L_MAE (3 : 1 with lambda1 = 2; lambda2 =
+                # 3 gives the single-chunk row's 1 : 1).
+                for suffix, label, opt in (
+                    ("_t", "chunk t only (lambda1 = 0)", "--model.init_args.lambda1=0.0"),
+                    (
+                        "_mae3",
+                        "L_MAE at the single-chunk share (lambda2 = 3)",
+                        "--model.init_args.lambda2=3.0",
+                    ),
+                ):
+                    p.rows += [
+                        Row(
+                            f"mae_diffusion_{c}_pairs{suffix}",
+                            table,
+                            "mae_diffusion",
+                            f"MAE-Diffusion on the chunk pairs of Eq. 5, {label}",
+                            (c,),
+                            ("--data.init_args.pairs=true", opt),
+                            c,
+                        )
+                        for c in cams
+                    ]
                 # Not the paper's method: the selector over one Diffusion Policy per camera (its own
                 # ResNet and decoder), with the settings of the best MAE-Select row above. Where
                 # MAE-Select loses because its MV-MAE context does, this asks whether a trained

@@ -356,6 +356,10 @@ def test_plan_of_the_selection_and_fast_tables():
         "mae_select_ctx",
         "mae_diffusion_top_pairs",
         "mae_diffusion_left_pairs",
+        "mae_diffusion_top_pairs_t",
+        "mae_diffusion_left_pairs_t",
+        "mae_diffusion_top_pairs_mae3",
+        "mae_diffusion_left_pairs_mae3",
         "dp_select",
         "f_mae_diffusion_top",
         "f_mae_diffusion_left",
@@ -400,6 +404,10 @@ def test_plan_of_the_selection_and_fast_tables():
     pairs = rows["mae_diffusion_left_pairs"]  # Eq. 5's two chunks on one camera, no selector
     assert pairs.views == ("left",) and pairs.args == ("--data.init_args.pairs=true",)
     assert pairs.method == "mae_diffusion" and "f_mae_diffusion_left_pairs" not in rows
+    # and the two rows that take the pairs apart: the sample index alone, and the loss weights
+    assert rows["mae_diffusion_left_pairs_t"].args == (*pairs.args, "--model.init_args.lambda1=0.0")
+    assert rows["mae_diffusion_left_pairs_mae3"].args == (*pairs.args, "--model.init_args.lambda2=3.0")
+    assert rows["mae_diffusion_left_pairs_t"].views == ("left",)
     fixed_phi_copies = {f"f_mae_{k}_per_view" for k in ("agnostic", "select_cf", "select_cf_all")}
     assert not fixed_phi_copies & set(rows)
     assert set(reproduce.FAST) <= set(rows["f_mae_select_ctx"].args)
