@@ -40,9 +40,13 @@ from maeselect.checkpoints import CheckpointError  # noqa: E402
 from maeselect.compose import compose, extract, save  # noqa: E402
 
 
-def swapped(joint: Path, one: Path, camera: str, out: Path, name: str) -> dict[str, Path]:
-    """Write ``<name>_alone.ckpt`` and ``<name>_inside.ckpt`` into ``out`` (see the module doc)."""
+def swapped(joint: Path, one: Path, camera: str, work: Path, name: str) -> dict[str, Path]:
+    """Write ``<name>_alone.ckpt`` and ``<name>_inside.ckpt`` into ``<work>/<task>/swap`` (see the
+    module doc)."""
+    if not joint.is_file():
+        raise CheckpointError(f"--joint {joint} does not exist")
     hp = torch.load(joint, map_location="cpu", weights_only=False)["hyper_parameters"]
+    out = work / hp["task"] / "swap"
     alone = save(extract(joint, camera), out / f"{name}_alone.ckpt")
     with tempfile.TemporaryDirectory() as tmp:
         # The other cameras' copies keep --joint's weights: each leaves as a one-camera checkpoint.
@@ -65,9 +69,8 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     joint, one = Path(a.joint), Path(a.one)
     try:
-        task = torch.load(joint, map_location="cpu", weights_only=False)["hyper_parameters"]["task"]
-        paths = swapped(joint, one, a.camera, Path(a.work) / task / "swap", a.name)
-    except (CheckpointError, FileNotFoundError) as e:
+        paths = swapped(joint, one, a.camera, Path(a.work), a.name)
+    except CheckpointError as e:
         print(f"copy_swap: {e}", file=sys.stderr)
         return 2
     schedules = a.schedules or f"fixed:{a.camera},expert:5:{a.camera}"

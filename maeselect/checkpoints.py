@@ -81,6 +81,21 @@ def load_mvmae(
     return model, list(cameras)
 
 
+def rebuild_options(ckpt: dict) -> dict:
+    """Policy-module options that rebuild a policy checkpoint's MV-MAE from the architecture the
+    checkpoint records (``ckpt["maeselect"]["mvmae_config"]``; its weights are in the state dict),
+    so that the pretraining file need not exist on this machine; ``{}`` when it records none."""
+    config = ckpt.get("maeselect", {}).get("mvmae_config")
+    if config is None:
+        return {}
+    return {"mae_ckpt": None, "mvmae": without_dims(config)}
+
+
+def without_dims(config: dict) -> dict:
+    """MVMAE options minus those the policy module supplies itself."""
+    return {k: v for k, v in config.items() if k not in ("image_size", "state_dim")}
+
+
 def run_name(path: str | Path) -> str:
     """A short name for a checkpoint file: its run folder when the path is Lightning's
     ``<run>/version_<n>/checkpoints/<file>.ckpt`` layout, else the file's stem.

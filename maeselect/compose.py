@@ -30,7 +30,7 @@ from pathlib import Path
 
 import torch
 
-from maeselect.checkpoints import CheckpointError
+from maeselect.checkpoints import CheckpointError, rebuild_options
 
 SAME = ("task", "cameras", "chunk_size", "image_size", "frame_size", "state_dim", "action_dim",
         "observation", "normalization", "decoder", "resnet", "mvmae")  # fmt: skip
@@ -104,10 +104,7 @@ def _build(config: dict, ckpt: dict, seed: int = 0):
 
     from maeselect.policy_module import PolicyModule
 
-    mvmae = ckpt.get("maeselect", {}).get("mvmae_config")
-    if mvmae is not None:
-        drop = ("image_size", "state_dim")  # the policy module supplies these itself
-        config = {**config, "mae_ckpt": None, "mvmae": {k: v for k, v in mvmae.items() if k not in drop}}
+    config = {**config, **rebuild_options(ckpt)}
     torch.manual_seed(seed)
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="MV-MAE is freshly initialised")
@@ -162,7 +159,7 @@ def extract(path: str | Path, camera: str) -> dict:
     module = _build(config, ckpt)
     state = module.state_dict()
     taken = from_copy(ckpt["state_dict"], cameras.index(camera))
-    wanted = set(from_copy(as_copy(state, 0), 0))
+    wanted = {key for key in state if key.startswith(tuple(alone for alone, _ in COPY_PREFIXES))}
     if set(taken) != wanted:
         odd = sorted(set(taken) ^ wanted)[:3]
         raise CheckpointError(f"extract: {path}'s copy of {camera!r} does not fit a one-camera policy: {odd}")

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from maeselect.checkpoints import CheckpointError
+from maeselect.checkpoints import CheckpointError, rebuild_options
 from maeselect.contract import Observation, PolicyOutput, center_crop
 
 
@@ -81,12 +81,9 @@ class CheckpointPolicy:
         state = ckpt.get("state_dict", {})
         if not bool(state.get("normalizer.fitted", torch.tensor(False))):
             raise CheckpointError(f"{path} carries no normalisation statistics (normalizer.fitted is false)")
-        overrides = {}
-        mvmae_config = ckpt.get("maeselect", {}).get("mvmae_config")
-        if mvmae_config is not None:
-            # The MV-MAE's weights are in this checkpoint: rebuild it from its architecture instead
-            # of reading the pretraining file again (which may not exist on this machine).
-            overrides = {"mae_ckpt": None, "mvmae": _without_dims(mvmae_config)}
+        # The MV-MAE's weights are in this checkpoint: rebuild it from its architecture instead of
+        # reading the pretraining file again (which may not exist on this machine).
+        overrides = rebuild_options(ckpt)
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="MV-MAE is freshly initialised")
             module = PolicyModule.load_from_checkpoint(
@@ -147,8 +144,3 @@ class CheckpointPolicy:
             actions, next_view = self.module.act(views, ids, qpos, self._gen, self.choose)
         nxt = [self.cameras[int(next_view[0])]] if next_view is not None else list(self.views)
         return PolicyOutput(actions=actions[0].cpu().numpy().astype(np.float64), next_views=nxt)
-
-
-def _without_dims(config: dict) -> dict:
-    """MVMAE options minus those the policy module supplies itself."""
-    return {k: v for k, v in config.items() if k not in ("image_size", "state_dim")}

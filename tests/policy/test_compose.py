@@ -140,8 +140,9 @@ def test_copy_swap_moves_a_camera_policy_between_the_two_kinds_of_checkpoint(one
         if key.startswith(("decoder.", "ema.1-")) and value.is_floating_point():
             value.add_(0.05 * torch.randn(value.shape, generator=gen))
     other_path = save(other, tmp_path / "left_other.ckpt")
-    paths = copy_swap.swapped(joint, other_path, "left", tmp_path / "swap", "s")
+    paths = copy_swap.swapped(joint, other_path, "left", tmp_path, "s")
     assert sorted(p.name for p in paths.values()) == ["s_alone.ckpt", "s_inside.ckpt"]
+    assert all(p.parent == tmp_path / "box_in_bin" / "swap" for p in paths.values())
     alone, inside, composed, one = (
         CheckpointPolicy.from_checkpoint(p) for p in (paths["alone"], paths["inside"], joint, other_path)
     )

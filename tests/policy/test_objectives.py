@@ -184,9 +184,9 @@ def test_camera_order_is_kept_in_checkpoints_and_checked(tmp_path):
     assert torch.equal(got, want)
     ckpt = {"state_dict": policy.state_dict(), "maeselect": {"mae_cameras": ["left", "top"]}}
     # Rebuilt without the pretraining file (as a policy is loaded), the saved order comes back.
-    from maeselect.policy import _without_dims
+    from maeselect.checkpoints import without_dims
 
-    rebuilt = make_module(mvmae=_without_dims(dict(mae.config)))
+    rebuilt = make_module(mvmae=without_dims(dict(mae.config)))
     assert rebuilt.observation.mae_ids.tolist() == [0, 1]
     rebuilt.on_load_checkpoint(ckpt)
     rebuilt.load_state_dict(ckpt["state_dict"])
