@@ -136,7 +136,8 @@ def test_rows_train_evaluate_resume_and_report(toy, capsys):
     rerun = run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")["rows"]
     assert f"the MV-MAE is now {mae_sha}; run again on it: mae_select\n" in capsys.readouterr().out
     assert rerun["mae_select"]["mae_ckpt_sha256"] == mae_sha and rerun["dp_front"] == rows["dp_front"]
-    assert "on MV-MAE" not in (toy / "B.md").read_text()
+    # The flag's own wording: the hand-written intro may name MV-MAEs too.
+    assert ", not the task's " not in (toy / "B.md").read_text()
 
     # The MV-MAE travels to another machine (here another work folder, which collects the same
     # demonstrations): its rows load those weights instead of pretraining anew.
