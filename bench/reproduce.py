@@ -31,7 +31,8 @@ trained on another MV-MAE than the task's checkpoint on disk (pretraining is not
 across machines, and one table's MAE rows must share one MV-MAE; the report flags such a row until
 then). A row whose fit was
 interrupted goes on from its last finished epoch (``last.ckpt``; the row's record lists the parts
-under ``resumed``), unless ``--fresh``. Calls with other ``--rows``
+under ``resumed``), unless ``--fresh``; so does an interrupted MV-MAE pretraining with the same
+settings and demonstrations. Calls with other ``--rows``
 of the same task may run side by side (one collects and pretrains while the others wait; none
 loses another's rows). ``BENCHMARKS.md`` is
 rebuilt from every ``repro_*.json`` at the end (or alone with ``--report``).
@@ -806,7 +807,8 @@ def pretrain(
     task: str, work: Path, s: dict, threads: int, given: Path | None = None, data_sha: str = ""
 ) -> dict:
     """Stage 0 on the same demonstrations: the MV-MAE every MAE row loads. ``given``: a checkpoint
-    exported by ``--export-mae`` (from another machine) to use instead of pretraining here."""
+    exported by ``--export-mae`` (from another machine) to use instead of pretraining here. An
+    interrupted stage 0 goes on from its last finished epoch; the record lists the parts."""
     ckpt = work / "runs" / "mae" / task / "last.ckpt"  # the config's dirpath, relative to ``work``
     record = work / "logs" / "mae.json"
     want = digest(s["mae"])
@@ -820,9 +822,9 @@ def pretrain(
         return done
     overlay = overlay_file(work, "mae_size", s["mae"])
     logs = work / "runs" / "mae_logs"
-    for stale in (ckpt.parent, logs):  # a stale or half-finished stage 0: Lightning would version its files
-        if stale.exists():
-            shutil.rmtree(stale)
+    # An interrupted stage 0 of these settings on these demonstrations goes on from its last
+    # epoch, as a row does; anything else there is stale and removed.
+    last, attempt = begin_attempt(ckpt.parent, f"{want}:{data_sha}", None, logs=logs)
     t = run_logged(
         [
             sys.executable,
@@ -838,22 +840,28 @@ def pretrain(
             f"--data.init_args.episodes={s['episodes']}",
             *camera_args(s),
             *csv_logger(logs),
+            *(["--ckpt_path", str(last)] if last else []),
         ],
         work / "logs" / "mae.txt",
         work,
         threads,
     )
+    parts = attempt["parts"]
+    if parts:
+        merge_metrics(next(iter(sorted(logs.rglob("metrics.csv")))).parent, parts)
+    (ckpt.parent / ATTEMPT).unlink()
     out = {
         "settings": want,
         "ckpt": str(ckpt),
         "ckpt_sha256": file_sha256(ckpt),
         "data_sha256": data_sha,
-        "train_wall_s": round(t, 1),
+        "train_wall_s": round(t + sum(p["train_s"] for p in parts), 1),
+        **({"resumed": parts} if parts else {}),
     }
     grids = sorted(logs.rglob("reconstruction_epoch*.png"))  # epoch-numbered: the last is the final MV-MAE's
     if grids:
         out["reconstruction_png"] = publish(grids[-1], f"repro_{task}_mae_reconstruction.png")
-    record.write_text(json.dumps(out))
+    atomic_json(record, out)
     return out
 
 
@@ -1028,6 +1036,47 @@ def resumable(run_dir: Path, settings: str, mae_sha: str | None = None) -> tuple
     return (found[0], attempt) if same else None
 
 
+def begin_attempt(
+    run_dir: Path, settings: str, mae_sha: str | None, resume: bool = True, logs: Path | None = None
+) -> tuple[Path | None, dict]:
+    """Start a fit of ``run_dir``: the ``last.ckpt`` to go on from (None: from scratch) and the
+    attempt record, written to ``run_dir``. An interrupted fit of the same ``settings`` and MV-MAE
+    (see ``resumable``) is gone on from when ``resume``: the epochs it finished become a part, and
+    its CSV log is set aside as ``metrics.part<k>.csv`` for ``merge_metrics``. Anything else in
+    ``run_dir`` and ``logs`` (the CSV log's folder when it is not under ``run_dir``) is removed,
+    since Lightning would version new files beside it."""
+    logs = logs or run_dir
+    interrupted = resumable(run_dir, settings, mae_sha) if resume and settings else None
+    last: Path | None = None
+    if interrupted is None:
+        for stale in dict.fromkeys((run_dir, logs)):
+            if stale.exists():
+                shutil.rmtree(stale)
+        attempt = {"settings": settings, "mae": mae_sha, "commit": commit(), "parts": []}
+    else:
+        last, attempt = interrupted
+        log = next(iter(sorted(logs.rglob("metrics.csv"))), None)
+        ran = last.stat().st_mtime - attempt["started"]
+        if ran > 0:  # the fit that stopped finished an epoch: a part, until its last checkpoint
+            state = torch_load(last)
+            attempt["parts"].append(
+                {
+                    "epochs_done": int(state["epoch"]) + 1,  # Lightning stores the 0-based epoch
+                    "steps": int(state.get("global_step", 0)),
+                    "train_s": round(ran, 1),
+                    "commit": attempt["commit_now"],
+                }
+            )
+            if log is not None:
+                log.rename(log.with_name(f"metrics.part{len(attempt['parts'])}.csv"))
+        elif log is not None:  # it stopped within its first epoch: nothing of it is kept
+            log.unlink()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    attempt.update(started=time.time(), commit_now=commit())
+    atomic_json(run_dir / ATTEMPT, attempt)
+    return last, attempt
+
+
 def merge_metrics(log_dir: Path, parts: list[dict]) -> None:
     """Put the interrupted fits' CSV rows (``metrics.part<k>.csv``: part k's epochs before its
     ``epochs_done``) in front of the last fit's ``metrics.csv`` in ``log_dir``, in order. Each
@@ -1077,34 +1126,8 @@ def run_row(
     home = home_of(work, s)
     run_dir = home / "runs" / row.key
     mae_sha = mae.get("ckpt_sha256") if mae and uses_mae(row) else None
-    interrupted = resumable(run_dir, settings, mae_sha) if resume and settings else None
-    last: Path | None = None  # the checkpoint this fit goes on from
-    if interrupted is None:
-        if run_dir.exists():  # another row's settings, or nothing to go on from: start over
-            shutil.rmtree(run_dir)
-        attempt = {"settings": settings, "mae": mae_sha, "commit": commit(), "parts": []}
-    else:
-        last, attempt = interrupted
-        log = last.parent.parent / "metrics.csv"
-        ran = last.stat().st_mtime - attempt["started"]
-        if ran > 0:  # the fit that stopped finished an epoch: a part, until its last checkpoint
-            state = torch_load(last)
-            attempt["parts"].append(
-                {
-                    "epochs_done": int(state["epoch"]) + 1,  # Lightning stores the 0-based epoch
-                    "steps": int(state.get("global_step", 0)),
-                    "train_s": round(ran, 1),
-                    "commit": attempt["commit_now"],
-                }
-            )
-            if log.exists():
-                log.rename(log.with_name(f"metrics.part{len(attempt['parts'])}.csv"))
-        else:  # it stopped within its first epoch: nothing of it is kept
-            log.unlink(missing_ok=True)
+    last, attempt = begin_attempt(run_dir, settings, mae_sha, resume)
     started_at = attempt["commit"]  # the code that started this row (HEAD may move while it runs)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    attempt.update(started=time.time(), commit_now=commit())
-    atomic_json(run_dir / ATTEMPT, attempt)
     cmd = fit_args(task, row, work, s, mae["ckpt"] if mae else None, epochs)
     go_on = ["--ckpt_path", str(last)] if last else []
     train_s = run_logged(cmd + go_on, home / "logs" / f"{row.key}.fit.txt", work, threads)

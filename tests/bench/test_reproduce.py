@@ -268,6 +268,46 @@ def test_an_interrupted_row_goes_on_from_its_last_epoch(toy, monkeypatch):
     assert reproduce.resumable(run_dir, row["settings"], mae) is not None
 
 
+def test_an_interrupted_mvmae_pretraining_goes_on_from_its_last_epoch(toy, monkeypatch):
+    """Stage 0 cut after its first epoch, then cut again before another, goes on from that
+    epoch's last.ckpt with the same settings and demonstrations, instead of pretraining anew; its
+    record lists the part and its log holds both epochs once."""
+    import csv
+
+    mae_size = {**TOY["mae"], "trainer": {**TOY["mae"]["trainer"], "max_epochs": 2}}
+    (toy / "size.yaml").write_text(yaml.safe_dump({**TOY, "mae": mae_size}))
+    s = reproduce.size("pick_up_cup")
+    work = toy / "work" / "pick_up_cup"
+    data_sha = reproduce.collect("pick_up_cup", work, s, 2)["data_sha256"]
+    real, cuts = reproduce.run_logged, []
+
+    def cut(cmd, log, cwd, threads):
+        if len(cuts) < 2:
+            cuts.append(cmd)
+            if len(cuts) == 1:  # the first fit finishes its first epoch (2 batches), then goes away
+                real([*cmd, "--trainer.max_steps=2"], log, cwd, threads)
+            raise RuntimeError("the machine went away")
+        return real(cmd, log, cwd, threads)
+
+    monkeypatch.setattr(reproduce, "run_logged", cut)
+    for _ in range(2):
+        with pytest.raises(RuntimeError, match="went away"):
+            reproduce.pretrain("pick_up_cup", work, s, 2, data_sha=data_sha)
+    assert "--ckpt_path" in cuts[1]
+    mae = reproduce.pretrain("pick_up_cup", work, s, 2, data_sha=data_sha)
+    (part,) = mae["resumed"]  # the attempt that finished no epoch is no part
+    assert part["epochs_done"] == 1 and part["steps"] == 2 and 0 < part["train_s"] <= mae["train_wall_s"]
+    assert "--ckpt_path" in (work / "logs" / "mae.txt").read_text()
+    state = reproduce.torch_load(Path(mae["ckpt"]))
+    assert state["epoch"] == 1 and state["global_step"] == 4  # the whole budget, not 2 + 4
+    (log,) = (work / "runs" / "mae_logs").rglob("metrics.csv")
+    with open(log, newline="") as f:
+        val_epochs = [int(r["epoch"]) for r in csv.DictReader(f) if r.get("val/loss")]
+    assert val_epochs == [0, 1] and not list(log.parent.glob("metrics.part*.csv"))
+    assert not (Path(mae["ckpt"]).parent / reproduce.ATTEMPT).exists()
+    assert json.loads((work / "logs" / "mae.json").read_text()) == mae
+
+
 def test_bad_task_and_rows_name_the_choices(toy):
     with pytest.raises(SystemExit, match="tasks: .*box_in_bin"):
         reproduce.main(["--task", "box_in_nowhere", "--work", str(toy / "w")])
