@@ -23,7 +23,7 @@ choice is replaced by a schedule:
 
 Each schedule is evaluated on the same seeds (default 100000..100049) and written to
 ``bench/results/view_schedule_<task>_<name>.json`` as soon as it finishes (a rerun skips finished
-schedules of the same checkpoint).
+schedules of the same checkpoint, by its sha256: a retrained row at the same path runs again).
 """
 
 from __future__ import annotations
@@ -37,6 +37,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+from reproduce import file_sha256  # noqa: E402  (bench/ is this script's folder)
+
 from maeselect.checkpoints import run_name  # noqa: E402
 from maeselect.eval.report import outcome, write_json  # noqa: E402
 
@@ -160,14 +162,22 @@ def main(argv: list[str] | None = None) -> int:
     name = a.name or run_name(a.ckpt)
     out = RESULTS / f"view_schedule_{task}_{name}.json"
     done = json.loads(out.read_text()) if out.exists() else {}
+    # Schedules already run are kept only for the same weights: a row trained again writes its
+    # checkpoint to the same path, so the path alone would keep the old policy's results.
+    shas = {
+        "ckpt_sha256": file_sha256(Path(a.ckpt)),
+        "then_ckpt_sha256": file_sha256(Path(a.then_ckpt)) if a.then_ckpt else None,
+    }
     if (
         done.get("checkpoint") != a.ckpt
         or done.get("then_checkpoint") != a.then_ckpt
+        or any(done.get(k) != v for k, v in shas.items())
         or done.get("seeds") != [a.seed, a.seed + a.episodes - 1]
     ):
         done = {
             "checkpoint": a.ckpt,
             "then_checkpoint": a.then_ckpt,
+            **shas,
             "task": task,
             "seeds": [a.seed, a.seed + a.episodes - 1],
             "schedules": {},

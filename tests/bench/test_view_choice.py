@@ -97,6 +97,29 @@ def test_schedules_drive_the_cameras(ckpt, tmp_path, monkeypatch):
     with pytest.raises(SystemExit, match="not among the policy's"):
         view_schedule.main([*args[:2], "--schedules", "fixed:wrist", *args[4:]])
 
+    # A rerun keeps finished schedules of the same weights, and runs them again for new weights at
+    # the same path (a row trained again).
+    import shutil
+
+    import torch
+
+    same = tmp_path / "policy.ckpt"
+    shutil.copy(path, same)
+    args = [*args[:1], str(same), *args[2:]]
+    assert view_schedule.main(args) == 0
+    out = tmp_path / "view_schedule_box_in_bin_tiny.json"
+    rep = json.loads(out.read_text())
+    planted = {**rep, "schedules": {**rep["schedules"], "fixed:left": {**fixed, "successes": 999}}}
+    out.write_text(json.dumps(planted))
+    assert view_schedule.main(args) == 0
+    assert json.loads(out.read_text())["schedules"]["fixed:left"]["successes"] == 999
+    state = torch.load(same, map_location="cpu", weights_only=False)
+    state["global_step"] = int(state.get("global_step", 0)) + 1
+    torch.save(state, same)
+    assert view_schedule.main(args) == 0
+    again = json.loads(out.read_text())
+    assert again["schedules"]["fixed:left"]["successes"] <= 1 and again["ckpt_sha256"] != rep["ckpt_sha256"]
+
 
 def test_then_ckpt_hands_over_to_a_second_policy_at_the_switch(ckpt):
     """With a second policy, a time schedule's first chunk comes from the first policy and every later
