@@ -760,40 +760,54 @@ def collect(task: str, work: Path, s: dict, threads: int) -> dict:
         "data_dir": str(data),
         "collect_wall_s": round(t, 1),
         "already_present": present,
-        "data_sha256": data_digest(data, s["episodes"]),
+        "data_sha256": (d := data_digests(data, s["episodes"]))["all"],
+        "data_parts_sha256": {k: v for k, v in d.items() if k != "all"},
     }
 
 
 def data_digest(data: Path, episodes: int) -> str:
     """SHA-256 prefix of the first ``episodes`` demonstrations' arrays (actions, states, images), in
     order: whether two machines collected the same demonstrations (MuJoCo is deterministic on one
-    machine, not always across them).
+    machine, not always across them)."""
+    return data_digests(data, episodes)["all"]
+
+
+def data_digests(data: Path, episodes: int) -> dict[str, str]:
+    """The digest of every array (``all``, as ``data_digest``), and of its two parts: ``physics``
+    (actions and states) and ``images`` (``observations/images/*``). Where two machines'
+    demonstrations differ, these say whether the simulation or only the rendering did.
 
     Reading every array costs seconds at CPU size and more at paper size, on every call, so the
-    digest is kept in ``data/../logs/data_digest.json`` beside the files' names, sizes and
+    digests are kept in ``data/../logs/data_digest.json`` beside the files' names, sizes and
     modification times, and read again only when one of those changed."""
     files = [data / f"episode_{i:06d}.hdf5" for i in range(episodes)]
     stamp = [[f.name, f.stat().st_size, f.stat().st_mtime_ns] for f in files]
     cache = data.parent / "logs" / "data_digest.json"
     kept = json.loads(cache.read_text()) if cache.exists() else {}
-    if kept.get("files") == stamp:
-        return kept["data_sha256"]
-    digest_now = _read_digest(files)
+    if kept.get("files") == stamp and "parts" in kept:
+        return {"all": kept["data_sha256"], **kept["parts"]}
+    now = _read_digests(files)
     cache.parent.mkdir(parents=True, exist_ok=True)
-    atomic_json(cache, {"files": stamp, "data_sha256": digest_now})
-    return digest_now
+    parts = {k: v for k, v in now.items() if k != "all"}
+    atomic_json(cache, {"files": stamp, "data_sha256": now["all"], "parts": parts})
+    return now
 
 
-def _read_digest(files: list[Path]) -> str:
+IMAGES = "observations/images"
+
+
+def _read_digests(files: list[Path]) -> dict[str, str]:
     import h5py
 
-    h = hashlib.sha256()
+    hs = {k: hashlib.sha256() for k in ("all", "physics", "images")}
     for path in files:
         with h5py.File(path, "r") as f:
             for key in sorted(_datasets(f)):
-                h.update(key.encode())
-                h.update(f[key][()].tobytes())
-    return h.hexdigest()[:16]
+                part = hs["images" if key.startswith(IMAGES) else "physics"]
+                for h in (hs["all"], part):
+                    h.update(key.encode())
+                    h.update(f[key][()].tobytes())
+    return {k: h.hexdigest()[:16] for k, h in hs.items()}
 
 
 def _datasets(f) -> list[str]:
@@ -804,7 +818,13 @@ def _datasets(f) -> list[str]:
 
 
 def pretrain(
-    task: str, work: Path, s: dict, threads: int, given: Path | None = None, data_sha: str = ""
+    task: str,
+    work: Path,
+    s: dict,
+    threads: int,
+    given: Path | None = None,
+    data_sha: str = "",
+    data_parts: dict | None = None,
 ) -> dict:
     """Stage 0 on the same demonstrations: the MV-MAE every MAE row loads. ``given``: a checkpoint
     exported by ``--export-mae`` (from another machine) to use instead of pretraining here. An
@@ -813,7 +833,7 @@ def pretrain(
     record = work / "logs" / "mae.json"
     want = digest(s["mae"])
     if given is not None:
-        return install_mae(given, ckpt, record, want, data_sha)
+        return install_mae(given, ckpt, record, want, data_sha, data_parts)
     done = json.loads(record.read_text()) if record.exists() else {}
     if done.get("settings") == want and ckpt.exists():
         # Records from before these digests were kept: stage 0 ran here, on the demonstrations here.
@@ -865,9 +885,12 @@ def pretrain(
     return out
 
 
-def install_mae(given: Path, ckpt: Path, record: Path, want: str, data_sha: str) -> dict:
+def install_mae(
+    given: Path, ckpt: Path, record: Path, want: str, data_sha: str, data_parts: dict | None = None
+) -> dict:
     """Make ``given`` (a ``--export-mae`` checkpoint, with its ``.json`` beside it) this task's
-    MV-MAE, after checking it was pretrained with this size's settings on these demonstrations."""
+    MV-MAE, after checking it was pretrained with this size's settings on these demonstrations.
+    ``data_parts``: these demonstrations' ``physics`` and ``images`` digests, to name which differ."""
     meta_file = given.with_suffix(".json")
     if not given.is_file() or not meta_file.is_file():
         raise SystemExit(
@@ -880,9 +903,12 @@ def install_mae(given: Path, ckpt: Path, record: Path, want: str, data_sha: str)
             f"this size file's are {want}: pretrain here instead (leave out --mae-ckpt)"
         )
     if meta.get("data_sha256") != data_sha:
+        then, now = meta.get("data_parts_sha256") or {}, data_parts or {}
+        which = [k for k in ("physics", "images") if k in then and k in now and then[k] != now[k]]
+        part = f"; they differ in: {', '.join(which)}" if which else ""
         raise SystemExit(
             f"reproduce: --mae-ckpt {given} was pretrained on demonstrations {meta.get('data_sha256')}, "
-            f"these are {data_sha} (collected on another machine?): pretrain here instead"
+            f"these are {data_sha} (collected on another machine?{part}): pretrain here instead"
         )
     if file_sha256(given) != meta.get("ckpt_sha256"):
         raise SystemExit(f"reproduce: --mae-ckpt {given}: its sha256 is not the one {meta_file.name} records")
@@ -892,9 +918,11 @@ def install_mae(given: Path, ckpt: Path, record: Path, want: str, data_sha: str)
     return out
 
 
-def export_mae(work: Path, out: Path) -> None:
+def export_mae(work: Path, out: Path, episodes: int) -> None:
     """Write this task's MV-MAE to ``out`` and its record (settings, demonstrations, sha256) to
-    ``out`` with ``.json``, so that another machine's rows can load the same weights (--mae-ckpt)."""
+    ``out`` with ``.json``, so that another machine's rows can load the same weights (--mae-ckpt).
+    The record keeps the demonstrations' ``physics`` and ``images`` digests too (``episodes`` of
+    them), so that a machine whose demonstrations differ is told which part does."""
     record = work / "logs" / "mae.json"
     if not record.exists():
         raise SystemExit(f"reproduce: --export-mae: no MV-MAE in {work} yet (run an MAE row first)")
@@ -907,7 +935,17 @@ def export_mae(work: Path, out: Path) -> None:
         )
     atomic_copy(ckpt, out)
     keep = ("settings", "data_sha256", "train_wall_s")
-    atomic_json(out.with_suffix(".json"), {**{k: meta[k] for k in keep if k in meta}, "ckpt_sha256": sha})
+    parts = data_digests(work / "data", episodes)
+    if parts["all"] != meta["data_sha256"]:
+        raise SystemExit(f"reproduce: --export-mae: {work / 'data'} is no longer the data {record} names")
+    atomic_json(
+        out.with_suffix(".json"),
+        {
+            **{k: meta[k] for k in keep if k in meta},
+            "data_parts_sha256": {k: v for k, v in parts.items() if k != "all"},
+            "ckpt_sha256": sha,
+        },
+    )
     print(f"wrote {out} (sha256 {sha[:8]}) and {out.with_suffix('.json').name}")
 
 
@@ -1347,7 +1385,9 @@ def reproduce(
             if not (got["already_present"] and results.get("collect", {}).get("data_dir") == got["data_dir"]):
                 results["collect"] = got
             if any(uses_mae(r) for r in todo):
-                results["mae"] = pretrain(task, work, s, threads * jobs, mae_from, got["data_sha256"])
+                results["mae"] = pretrain(
+                    task, work, s, threads * jobs, mae_from, got["data_sha256"], got.get("data_parts_sha256")
+                )
             save_results(path, results, mine)
     elif mine:
         save_results(path, results, mine)
@@ -1790,7 +1830,8 @@ def main(argv: list[str] | None = None) -> int:
             if not a.task:
                 ap.error("--task is required (or --report)")
             if a.export_mae:
-                export_mae(work_of(Path(a.work), a.task, size(a.task)), Path(a.export_mae))
+                s = size(a.task)
+                export_mae(work_of(Path(a.work), a.task, s), Path(a.export_mae), s["episodes"])
                 return 0
             path = reproduce(
                 a.task,

@@ -147,6 +147,8 @@ def test_rows_train_evaluate_resume_and_report(toy, capsys):
     meta = json.loads(exported.with_suffix(".json").read_text())
     assert meta["ckpt_sha256"] == mae_sha == reproduce.file_sha256(exported)
     assert meta["data_sha256"] == res["collect"]["data_sha256"] and meta["settings"] == res["mae"]["settings"]
+    assert meta["data_parts_sha256"] == res["collect"]["data_parts_sha256"]
+    assert set(meta["data_parts_sha256"]) == {"physics", "images"}
     elsewhere = ["--work", str(toy / "work2"), *base, "--mae-ckpt", str(exported)]
     assert reproduce.main([*elsewhere, "--rows", "mae_diffusion_front"]) == 0
     moved = json.loads(path.read_text())
@@ -158,6 +160,12 @@ def test_rows_train_evaluate_resume_and_report(toy, capsys):
         exported.with_suffix(".json").write_text(json.dumps({**meta, key: "other"}))
         with pytest.raises(SystemExit, match=f"--mae-ckpt .*pick_up_cup.ckpt.*{match}"):
             reproduce.main([*elsewhere, "--rows", "mae_diffusion_wrist"])
+    # Demonstrations that differ in their images only (another machine's renderer) are told so.
+    parts = {**meta["data_parts_sha256"], "images": "other"}
+    other = {**meta, "data_sha256": "other", "data_parts_sha256": parts}
+    exported.with_suffix(".json").write_text(json.dumps(other))
+    with pytest.raises(SystemExit, match=r"they differ in: images\)"):
+        reproduce.main([*elsewhere, "--rows", "mae_diffusion_wrist"])
     del moved["rows"]["mae_diffusion_front"]
     moved["mae"], moved["collect"] = res["mae"], res["collect"]  # back to the first work folder
     path.write_text(json.dumps(moved))
@@ -649,3 +657,13 @@ def test_the_demonstrations_digest_is_kept_and_follows_a_changed_episode(tmp_pat
     write(1, 1.0)
     assert reproduce.data_digest(data, 2) == first
     assert reproduce.data_digest(data, 1) != first  # fewer episodes, another digest
+    # The physics and images parts: a changed image changes only its part and the whole.
+    before = reproduce.data_digests(data, 2)
+    with h5py.File(data / "episode_000001.hdf5", "a") as f:
+        f["observations/images/left"] = np.zeros((5, 2, 2, 3), np.uint8)
+    time.sleep(0.05)
+    (data / "episode_000001.hdf5").touch()
+    after = reproduce.data_digests(data, 2)
+    assert after["physics"] == before["physics"]
+    assert after["images"] != before["images"] and after["all"] != before["all"]
+    assert reproduce.data_digest(data, 2) == after["all"]
