@@ -572,11 +572,23 @@ def on_other_mae(r: dict, mae_sha: str | None) -> bool:
     return bool(mae_sha and r.get("mae_ckpt_sha256") and r["mae_ckpt_sha256"] != mae_sha)
 
 
+def on_other_data(r: dict, data_sha: str | None) -> bool:
+    """Whether stored row ``r`` was trained on other demonstrations than ``data_sha`` (the task's
+    now). Machines do not all collect the same demonstrations from the same seeds, and a row kept
+    from another machine's collection must not be compared with this one's rows. Rows stored before
+    rows recorded their demonstrations are not known to differ."""
+    return bool(data_sha and r.get("data_sha256") and r["data_sha256"] != data_sha)
+
+
 def stale_note(r: dict, d: dict) -> str:
     """What a runs table says after stored row ``r`` of results ``d`` that does not belong in its
-    tables: run with other settings, or on another MV-MAE than the task's ("" if neither)."""
+    tables: run with other settings, on other demonstrations, or on another MV-MAE than the
+    task's ("" if none)."""
     if not row_is_current(r, d["size"]):
         return " (other settings: not in the tables above)"
+    data = (d.get("collect") or {}).get("data_sha256")
+    if on_other_data(r, data):
+        return f" (on demonstrations {r['data_sha256'][:8]}, not the task's {data[:8]})"
     mae = (d.get("mae") or {}).get("ckpt_sha256")
     if on_other_mae(r, mae):
         return f" (on MV-MAE {r['mae_ckpt_sha256'][:8]}, not the task's {mae[:8]})"
@@ -763,6 +775,15 @@ def collect(task: str, work: Path, s: dict, threads: int) -> dict:
         "data_sha256": (d := data_digests(data, s["episodes"]))["all"],
         "data_parts_sha256": {k: v for k, v in d.items() if k != "all"},
     }
+
+
+def present_data(work: Path, s: dict) -> str | None:
+    """The digest of the demonstrations already collected in ``work`` (None before they are)."""
+    meta = work / "data" / "meta.json"
+    m = json.loads(meta.read_text()) if meta.exists() else {}
+    if not (m.get("complete") and int(m.get("num_episodes", 0)) >= s["episodes"]):
+        return None
+    return data_digest(work / "data", s["episodes"])
 
 
 def data_digest(data: Path, episodes: int) -> str:
@@ -1343,12 +1364,18 @@ def reproduce(
     def wanted(r: Row) -> str:
         return row_settings(r.method, r.views, s, r.args, epochs.get(r.key))
 
+    data_now = present_data(work, s)
+    stale_data = [r.key for r in rows if on_other_data(results["rows"].get(r.key, {}), data_now)]
+    if stale_data:
+        print(f"{task}: the demonstrations are now {data_now}; run again on them: {', '.join(stale_data)}")
     mae_now = file_sha256(mae_from) if mae_from and mae_from.is_file() else current_mae(results.get("mae"))
     stale_mae = [r.key for r in rows if uses_mae(r) and on_other_mae(results["rows"].get(r.key, {}), mae_now)]
     if stale_mae:
         print(f"{task}: the MV-MAE is now {mae_now}; run again on it: {', '.join(stale_mae)}", flush=True)
     todo = [
-        r for r in rows if results["rows"].get(r.key, {}).get("settings") != wanted(r) or r.key in stale_mae
+        r
+        for r in rows
+        if results["rows"].get(r.key, {}).get("settings") != wanted(r) or r.key in stale_mae + stale_data
     ]
     for r in list(todo):  # a budget that gives a row its reference's epochs: that run is the row
         ref = refs.get(r.key)
@@ -1382,7 +1409,9 @@ def reproduce(
             overlay_file(work, "policy_size", s["policy"])
             got = collect(task, work, s, threads * jobs)
             # keep the wall time of the call that collected, not of a later one that found the data
-            if not (got["already_present"] and results.get("collect", {}).get("data_dir") == got["data_dir"]):
+            kept = results.get("collect", {})
+            same = kept.get("data_dir") == got["data_dir"] and kept.get("data_sha256") == got["data_sha256"]
+            if not (got["already_present"] and same):
                 results["collect"] = got
             if any(uses_mae(r) for r in todo):
                 results["mae"] = pretrain(
@@ -1408,6 +1437,7 @@ def reproduce(
             task, r, work, s, results.get("mae"), threads, epochs.get(r.key), wanted(r), resume=not fresh
         )
         res["settings"] = wanted(r)
+        res["data_sha256"] = results["collect"]["data_sha256"]  # the demonstrations it was trained on
         with lock:
             results["rows"][r.key] = res
             mine.add(r.key)

@@ -139,6 +139,21 @@ def test_rows_train_evaluate_resume_and_report(toy, capsys):
     # The flag's own wording: the hand-written intro may name MV-MAEs too.
     assert ", not the task's " not in (toy / "B.md").read_text()
 
+    # Machines do not all collect the same demonstrations: each row records those it was trained
+    # on; one trained on others is flagged, and the next call that names it trains it again here.
+    data_sha = res["collect"]["data_sha256"]
+    assert {r["data_sha256"] for r in rerun.values()} == {data_sha}
+    stored = json.loads(path.read_text())
+    stored["rows"]["dp_front"]["data_sha256"] = "1" * 16
+    path.write_text(json.dumps(stored))
+    assert reproduce.main(["--report", "--benchmarks", str(toy / "B.md")]) == 0
+    assert f"(on demonstrations 11111111, not the task's {data_sha[:8]})" in (toy / "B.md").read_text()
+    capsys.readouterr()
+    redone = run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")["rows"]
+    assert f"the demonstrations are now {data_sha}; run again on them: dp_front\n" in capsys.readouterr().out
+    assert redone["dp_front"]["data_sha256"] == data_sha and redone["mae_select"] == rerun["mae_select"]
+    assert ", not the task's " not in (toy / "B.md").read_text()
+
     # The MV-MAE travels to another machine (here another work folder, which collects the same
     # demonstrations): its rows load those weights instead of pretraining anew.
     exported = toy / "mvmae" / "pick_up_cup.ckpt"
