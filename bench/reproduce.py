@@ -743,9 +743,7 @@ def collect(task: str, work: Path, s: dict, threads: int) -> dict:
     """Collect the demonstrations (``collect`` itself checks an existing folder's settings and extends
     or resumes it); ``already_present`` says the folder held them all before the call."""
     data = work / "data"
-    meta = data / "meta.json"
-    m = json.loads(meta.read_text()) if meta.exists() else {}
-    present = bool(m.get("complete")) and int(m.get("num_episodes", 0)) >= s["episodes"]
+    present = collected(work, s)
     t = run_logged(
         [
             sys.executable,
@@ -773,17 +771,25 @@ def collect(task: str, work: Path, s: dict, threads: int) -> dict:
         "collect_wall_s": round(t, 1),
         "already_present": present,
         "data_sha256": (d := data_digests(data, s["episodes"]))["all"],
-        "data_parts_sha256": {k: v for k, v in d.items() if k != "all"},
+        "data_parts_sha256": parts_of(d),
     }
+
+
+def collected(work: Path, s: dict) -> bool:
+    """Whether ``work/data`` holds all of size ``s``'s demonstrations, collected to the end."""
+    meta = work / "data" / "meta.json"
+    m = json.loads(meta.read_text()) if meta.exists() else {}
+    return bool(m.get("complete")) and int(m.get("num_episodes", 0)) >= s["episodes"]
 
 
 def present_data(work: Path, s: dict) -> str | None:
     """The digest of the demonstrations already collected in ``work`` (None before they are)."""
-    meta = work / "data" / "meta.json"
-    m = json.loads(meta.read_text()) if meta.exists() else {}
-    if not (m.get("complete") and int(m.get("num_episodes", 0)) >= s["episodes"]):
-        return None
-    return data_digest(work / "data", s["episodes"])
+    return data_digest(work / "data", s["episodes"]) if collected(work, s) else None
+
+
+def parts_of(digests: dict[str, str]) -> dict[str, str]:
+    """The ``physics`` and ``images`` digests of ``data_digests``'s answer, without ``all``."""
+    return {k: v for k, v in digests.items() if k != "all"}
 
 
 def data_digest(data: Path, episodes: int) -> str:
@@ -809,8 +815,7 @@ def data_digests(data: Path, episodes: int) -> dict[str, str]:
         return {"all": kept["data_sha256"], **kept["parts"]}
     now = _read_digests(files)
     cache.parent.mkdir(parents=True, exist_ok=True)
-    parts = {k: v for k, v in now.items() if k != "all"}
-    atomic_json(cache, {"files": stamp, "data_sha256": now["all"], "parts": parts})
+    atomic_json(cache, {"files": stamp, "data_sha256": now["all"], "parts": parts_of(now)})
     return now
 
 
@@ -963,7 +968,7 @@ def export_mae(work: Path, out: Path, episodes: int) -> None:
         out.with_suffix(".json"),
         {
             **{k: meta[k] for k in keep if k in meta},
-            "data_parts_sha256": {k: v for k, v in parts.items() if k != "all"},
+            "data_parts_sha256": parts_of(parts),
             "ckpt_sha256": sha,
         },
     )
@@ -1367,7 +1372,8 @@ def reproduce(
     data_now = present_data(work, s)
     stale_data = [r.key for r in rows if on_other_data(results["rows"].get(r.key, {}), data_now)]
     if stale_data:
-        print(f"{task}: the demonstrations are now {data_now}; run again on them: {', '.join(stale_data)}")
+        again = ", ".join(stale_data)
+        print(f"{task}: the demonstrations are now {data_now}; run again on them: {again}", flush=True)
     mae_now = file_sha256(mae_from) if mae_from and mae_from.is_file() else current_mae(results.get("mae"))
     stale_mae = [r.key for r in rows if uses_mae(r) and on_other_mae(results["rows"].get(r.key, {}), mae_now)]
     if stale_mae:
