@@ -489,6 +489,18 @@ def file_sha256(path: Path) -> str:
         return hashlib.file_digest(f, "sha256").hexdigest()[:16]
 
 
+def weights_sha256(ckpt: Path) -> str:
+    """The first 16 hex digits of the SHA-256 of a checkpoint's weights alone (``state_dict``: names,
+    dtypes, shapes and values, in name order). A checkpoint file also stores the code's
+    hyperparameters, so two files of the same weights written by two commits have two file
+    digests and one weights digest."""
+    h = hashlib.sha256()
+    for name, value in sorted(torch_load(ckpt)["state_dict"].items()):
+        h.update(f"{name}:{value.dtype}:{tuple(value.shape)}".encode())
+        h.update(value.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
 def digest(obj) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()[:12]
 
@@ -861,11 +873,24 @@ def pretrain(
     if given is not None:
         return install_mae(given, ckpt, record, want, data_sha, data_parts)
     done = json.loads(record.read_text()) if record.exists() else {}
+    then = done.get("data_sha256")
     if done.get("settings") == want and ckpt.exists():
-        # Records from before these digests were kept: stage 0 ran here, on the demonstrations here.
-        done = {**done, "ckpt_sha256": file_sha256(ckpt), "data_sha256": done.get("data_sha256") or data_sha}
-        atomic_json(record, done)
-        return done
+        if not (then and data_sha and then != data_sha):
+            # Records from before these digests were kept: stage 0 ran here, on the demonstrations here.
+            done = {
+                **done,
+                "ckpt_sha256": file_sha256(ckpt),
+                "weights_sha256": done.get("weights_sha256") or weights_sha256(ckpt),
+                "data_sha256": then or data_sha,
+            }
+            atomic_json(record, done)
+            return done
+        # The folder was filled again with another collection: the MV-MAE on disk is of the old one.
+        print(
+            f"  the MV-MAE in {ckpt.parent} was pretrained on demonstrations {then[:8]}; "
+            f"these are {data_sha[:8]}: pretraining again",
+            flush=True,
+        )
     overlay = overlay_file(work, "mae_size", s["mae"])
     logs = work / "runs" / "mae_logs"
     # An interrupted stage 0 of these settings on these demonstrations goes on from its last
@@ -900,6 +925,7 @@ def pretrain(
         "settings": want,
         "ckpt": str(ckpt),
         "ckpt_sha256": file_sha256(ckpt),
+        "weights_sha256": weights_sha256(ckpt),
         "data_sha256": data_sha,
         "train_wall_s": round(t + sum(p["train_s"] for p in parts), 1),
         **({"resumed": parts} if parts else {}),
@@ -970,6 +996,7 @@ def export_mae(work: Path, out: Path, episodes: int) -> None:
             **{k: meta[k] for k in keep if k in meta},
             "data_parts_sha256": parts_of(parts),
             "ckpt_sha256": sha,
+            "weights_sha256": weights_sha256(ckpt),
         },
     )
     print(f"wrote {out} (sha256 {sha[:8]}) and {out.with_suffix('.json').name}")

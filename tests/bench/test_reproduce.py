@@ -329,6 +329,32 @@ def test_an_interrupted_mvmae_pretraining_goes_on_from_its_last_epoch(toy, monke
     assert val_epochs == [0, 1] and not list(log.parent.glob("metrics.part*.csv"))
     assert not (Path(mae["ckpt"]).parent / reproduce.ATTEMPT).exists()
     assert json.loads((work / "logs" / "mae.json").read_text()) == mae
+    assert mae["weights_sha256"] == reproduce.weights_sha256(Path(mae["ckpt"]))
+
+    # Asked again on the same demonstrations, stage 0 is not run: the MV-MAE on disk is the answer.
+    fits = len(cuts)
+    assert reproduce.pretrain("pick_up_cup", work, s, 2, data_sha=data_sha) == mae and len(cuts) == fits
+    # On a folder filled again with another collection, it is pretrained anew, from scratch.
+    monkeypatch.setattr(reproduce, "run_logged", lambda *a: (cuts.append(a[0]), real(*a))[1])
+    other = reproduce.pretrain("pick_up_cup", work, s, 2, data_sha="0" * 16)
+    assert len(cuts) == fits + 1 and "--ckpt_path" not in cuts[-1]
+    assert other["data_sha256"] == "0" * 16 and "resumed" not in other
+    assert json.loads((work / "logs" / "mae.json").read_text()) == other
+
+
+def test_the_weights_digest_ignores_what_else_a_checkpoint_stores(tmp_path):
+    """Two checkpoints of the same weights whose stored hyperparameters differ (written by two
+    commits) have two file digests and one weights digest; other weights have another."""
+    import torch
+
+    w = {"mae.w": torch.arange(6.0).reshape(2, 3)}
+    paths = []
+    for i, (hp, weights) in enumerate(((1, w), (2, w), (1, {"mae.w": w["mae.w"] + 1}))):
+        paths.append(tmp_path / f"{i}.ckpt")
+        torch.save({"state_dict": weights, "hyper_parameters": {"lr": hp}}, paths[-1])
+    a, b, c = (reproduce.weights_sha256(p) for p in paths)
+    assert reproduce.file_sha256(paths[0]) != reproduce.file_sha256(paths[1])
+    assert a == b != c
 
 
 def test_bad_task_and_rows_name_the_choices(toy):
