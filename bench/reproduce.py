@@ -834,6 +834,29 @@ def data_digests(data: Path, episodes: int) -> dict[str, str]:
 IMAGES = "observations/images"
 
 
+def final_states(data: Path, episodes: int) -> list[list[float]]:
+    """The last recorded joint state of each of the first ``episodes`` demonstrations, ``[E][Q]``.
+
+    Two machines' digests say only whether their demonstrations differ; these say by how much
+    (``state_gap``), so that a bit-level difference in the simulation is told from another
+    trajectory."""
+    import h5py
+
+    out = []
+    for i in range(episodes):
+        with h5py.File(data / f"episode_{i:06d}.hdf5", "r") as f:
+            out.append([float(x) for x in f["observations/qpos"][-1]])
+    return out
+
+
+def state_gap(a: list[list[float]] | None, b: list[list[float]] | None) -> float | None:
+    """The largest absolute difference between two ``final_states`` answers (None where either is
+    missing or they do not have the same shape)."""
+    if not a or not b or len(a) != len(b) or any(len(x) != len(y) for x, y in zip(a, b, strict=True)):
+        return None
+    return max(abs(u - v) for x, y in zip(a, b, strict=True) for u, v in zip(x, y, strict=True))
+
+
 def _read_digests(files: list[Path]) -> dict[str, str]:
     import h5py
 
@@ -863,6 +886,7 @@ def pretrain(
     given: Path | None = None,
     data_sha: str = "",
     data_parts: dict | None = None,
+    final_qpos: list[list[float]] | None = None,
 ) -> dict:
     """Stage 0 on the same demonstrations: the MV-MAE every MAE row loads. ``given``: a checkpoint
     exported by ``--export-mae`` (from another machine) to use instead of pretraining here. An
@@ -871,7 +895,7 @@ def pretrain(
     record = work / "logs" / "mae.json"
     want = digest(s["mae"])
     if given is not None:
-        return install_mae(given, ckpt, record, want, data_sha, data_parts)
+        return install_mae(given, ckpt, record, want, data_sha, data_parts, final_qpos)
     done = json.loads(record.read_text()) if record.exists() else {}
     then = done.get("data_sha256")
     if done.get("settings") == want and ckpt.exists():
@@ -938,11 +962,18 @@ def pretrain(
 
 
 def install_mae(
-    given: Path, ckpt: Path, record: Path, want: str, data_sha: str, data_parts: dict | None = None
+    given: Path,
+    ckpt: Path,
+    record: Path,
+    want: str,
+    data_sha: str,
+    data_parts: dict | None = None,
+    final_qpos: list[list[float]] | None = None,
 ) -> dict:
     """Make ``given`` (a ``--export-mae`` checkpoint, with its ``.json`` beside it) this task's
     MV-MAE, after checking it was pretrained with this size's settings on these demonstrations.
-    ``data_parts``: these demonstrations' ``physics`` and ``images`` digests, to name which differ."""
+    ``data_parts``: these demonstrations' ``physics`` and ``images`` digests, to name which differ;
+    ``final_qpos``: their ``final_states``, to say by how much."""
     meta_file = given.with_suffix(".json")
     if not given.is_file() or not meta_file.is_file():
         raise SystemExit(
@@ -958,6 +989,10 @@ def install_mae(
         then, now = meta.get("data_parts_sha256") or {}, data_parts or {}
         which = [k for k in ("physics", "images") if k in then and k in now and then[k] != now[k]]
         part = f"; they differ in: {', '.join(which)}" if which else ""
+        if (gap := state_gap(meta.get("final_qpos"), final_qpos)) is not None:
+            part += "; the episodes' last joint states " + (
+                f"differ by at most {gap:.3g}" if gap else "are the same"
+            )
         raise SystemExit(
             f"reproduce: --mae-ckpt {given} was pretrained on demonstrations {meta.get('data_sha256')}, "
             f"these are {data_sha} (collected on another machine?{part}): pretrain here instead"
@@ -965,7 +1000,11 @@ def install_mae(
     if file_sha256(given) != meta.get("ckpt_sha256"):
         raise SystemExit(f"reproduce: --mae-ckpt {given}: its sha256 is not the one {meta_file.name} records")
     atomic_copy(given, ckpt)
-    out = {**meta, "ckpt": str(ckpt), "imported_from": str(given)}
+    out = {
+        **{k: v for k, v in meta.items() if k != "final_qpos"},
+        "ckpt": str(ckpt),
+        "imported_from": str(given),
+    }
     atomic_json(record, out)
     return out
 
@@ -997,6 +1036,7 @@ def export_mae(work: Path, out: Path, episodes: int) -> None:
             "data_parts_sha256": parts_of(parts),
             "ckpt_sha256": sha,
             "weights_sha256": weights_sha256(ckpt),
+            "final_qpos": final_states(work / "data", episodes),
         },
     )
     print(f"wrote {out} (sha256 {sha[:8]}) and {out.with_suffix('.json').name}")
@@ -1448,7 +1488,14 @@ def reproduce(
                 results["collect"] = got
             if any(uses_mae(r) for r in todo):
                 results["mae"] = pretrain(
-                    task, work, s, threads * jobs, mae_from, got["data_sha256"], got.get("data_parts_sha256")
+                    task,
+                    work,
+                    s,
+                    threads * jobs,
+                    mae_from,
+                    got["data_sha256"],
+                    got.get("data_parts_sha256"),
+                    final_states(work / "data", s["episodes"]) if mae_from else None,
                 )
             save_results(path, results, mine)
     elif mine:

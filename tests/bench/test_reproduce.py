@@ -164,10 +164,14 @@ def test_rows_train_evaluate_resume_and_report(toy, capsys):
     assert meta["data_sha256"] == res["collect"]["data_sha256"] and meta["settings"] == res["mae"]["settings"]
     assert meta["data_parts_sha256"] == res["collect"]["data_parts_sha256"]
     assert set(meta["data_parts_sha256"]) == {"physics", "images"}
+    episodes = len(meta["final_qpos"])
+    assert meta["final_qpos"] == reproduce.final_states(toy / "work" / "pick_up_cup" / "data", episodes)
+    assert episodes == TOY["episodes"] and len(meta["final_qpos"][0]) > 0
     elsewhere = ["--work", str(toy / "work2"), *base, "--mae-ckpt", str(exported)]
     assert reproduce.main([*elsewhere, "--rows", "mae_diffusion_front"]) == 0
     moved = json.loads(path.read_text())
     assert moved["mae"]["imported_from"] == str(exported) and moved["mae"]["ckpt_sha256"] == mae_sha
+    assert "final_qpos" not in moved["mae"]  # the states travel in the export record, not into results
     assert moved["rows"]["mae_diffusion_front"]["mae_ckpt_sha256"] == mae_sha
     assert not (toy / "work2" / "pick_up_cup" / "runs" / "mae_logs").exists()  # no stage 0 ran there
     # One pretrained with other settings, or on other demonstrations, is refused by name.
@@ -179,7 +183,18 @@ def test_rows_train_evaluate_resume_and_report(toy, capsys):
     parts = {**meta["data_parts_sha256"], "images": "other"}
     other = {**meta, "data_sha256": "other", "data_parts_sha256": parts}
     exported.with_suffix(".json").write_text(json.dumps(other))
-    with pytest.raises(SystemExit, match=r"they differ in: images\)"):
+    with pytest.raises(
+        SystemExit, match=r"they differ in: images; the episodes' last joint states are the same\)"
+    ):
+        reproduce.main([*elsewhere, "--rows", "mae_diffusion_wrist"])
+    # Demonstrations whose simulation differs are told by how much their last states do.
+    moved_qpos = [list(q) for q in meta["final_qpos"]]
+    moved_qpos[-1][0] += 2.5e-4
+    parts = {**meta["data_parts_sha256"], "physics": "other"}
+    other = {**meta, "data_sha256": "other", "data_parts_sha256": parts, "final_qpos": moved_qpos}
+    exported.with_suffix(".json").write_text(json.dumps(other))
+    gap = r"differ in: physics; the episodes' last joint states differ by at most 0.00025\)"
+    with pytest.raises(SystemExit, match=gap):
         reproduce.main([*elsewhere, "--rows", "mae_diffusion_wrist"])
     del moved["rows"]["mae_diffusion_front"]
     moved["mae"], moved["collect"] = res["mae"], res["collect"]  # back to the first work folder
