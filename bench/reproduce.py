@@ -819,7 +819,9 @@ def data_digests(data: Path, episodes: int) -> dict[str, str]:
     Reading every array costs seconds at CPU size and more at paper size, on every call, so the
     digests are kept in ``data/../logs/data_digest.json`` beside the files' names, sizes and
     modification times, and read again only when one of those changed."""
-    files = [data / f"episode_{i:06d}.hdf5" for i in range(episodes)]
+    from maeselect.sim.episode_io import episode_path
+
+    files = [episode_path(data, i) for i in range(episodes)]
     stamp = [[f.name, f.stat().st_size, f.stat().st_mtime_ns] for f in files]
     cache = data.parent / "logs" / "data_digest.json"
     kept = json.loads(cache.read_text()) if cache.exists() else {}
@@ -840,13 +842,11 @@ def final_states(data: Path, episodes: int) -> list[list[float]]:
     Two machines' digests say only whether their demonstrations differ; these say by how much
     (``state_gap``), so that a bit-level difference in the simulation is told from another
     trajectory."""
-    import h5py
+    from maeselect.sim.episode_io import episode_path, read_episode
 
-    out = []
-    for i in range(episodes):
-        with h5py.File(data / f"episode_{i:06d}.hdf5", "r") as f:
-            out.append([float(x) for x in f["observations/qpos"][-1]])
-    return out
+    return [
+        [float(x) for x in read_episode(episode_path(data, i), cameras=[]).qpos[-1]] for i in range(episodes)
+    ]
 
 
 def state_gap(a: list[list[float]] | None, b: list[list[float]] | None) -> float | None:
@@ -886,7 +886,6 @@ def pretrain(
     given: Path | None = None,
     data_sha: str = "",
     data_parts: dict | None = None,
-    final_qpos: list[list[float]] | None = None,
 ) -> dict:
     """Stage 0 on the same demonstrations: the MV-MAE every MAE row loads. ``given``: a checkpoint
     exported by ``--export-mae`` (from another machine) to use instead of pretraining here. An
@@ -895,7 +894,7 @@ def pretrain(
     record = work / "logs" / "mae.json"
     want = digest(s["mae"])
     if given is not None:
-        return install_mae(given, ckpt, record, want, data_sha, data_parts, final_qpos)
+        return install_mae(given, ckpt, record, want, data_sha, data_parts, work / "data", s["episodes"])
     done = json.loads(record.read_text()) if record.exists() else {}
     then = done.get("data_sha256")
     if done.get("settings") == want and ckpt.exists():
@@ -968,12 +967,13 @@ def install_mae(
     want: str,
     data_sha: str,
     data_parts: dict | None = None,
-    final_qpos: list[list[float]] | None = None,
+    data: Path | None = None,
+    episodes: int = 0,
 ) -> dict:
     """Make ``given`` (a ``--export-mae`` checkpoint, with its ``.json`` beside it) this task's
     MV-MAE, after checking it was pretrained with this size's settings on these demonstrations.
     ``data_parts``: these demonstrations' ``physics`` and ``images`` digests, to name which differ;
-    ``final_qpos``: their ``final_states``, to say by how much."""
+    ``data``, ``episodes``: where they are, to say by how much (``final_states``, read only then)."""
     meta_file = given.with_suffix(".json")
     if not given.is_file() or not meta_file.is_file():
         raise SystemExit(
@@ -989,7 +989,8 @@ def install_mae(
         then, now = meta.get("data_parts_sha256") or {}, data_parts or {}
         which = [k for k in ("physics", "images") if k in then and k in now and then[k] != now[k]]
         part = f"; they differ in: {', '.join(which)}" if which else ""
-        if (gap := state_gap(meta.get("final_qpos"), final_qpos)) is not None:
+        now_states = final_states(data, episodes) if data is not None and meta.get("final_qpos") else None
+        if (gap := state_gap(meta.get("final_qpos"), now_states)) is not None:
             part += "; the episodes' last joint states " + (
                 f"differ by at most {gap:.3g}" if gap else "are the same"
             )
@@ -1488,14 +1489,7 @@ def reproduce(
                 results["collect"] = got
             if any(uses_mae(r) for r in todo):
                 results["mae"] = pretrain(
-                    task,
-                    work,
-                    s,
-                    threads * jobs,
-                    mae_from,
-                    got["data_sha256"],
-                    got.get("data_parts_sha256"),
-                    final_states(work / "data", s["episodes"]) if mae_from else None,
+                    task, work, s, threads * jobs, mae_from, got["data_sha256"], got.get("data_parts_sha256")
                 )
             save_results(path, results, mine)
     elif mine:

@@ -21,16 +21,16 @@ PAGES = [
 QUOTED = re.compile(r"\b(\d+)/(\d+) \[(\d+)%, (\d+)%\]")
 
 
-def quoted_intervals(text: str) -> list[tuple[int, int, str, str]]:
+def quoted_intervals(text: str) -> list[tuple[int, str, str]]:
     """``(line, as written, as it should read)`` for every quoted interval that is not Wilson's."""
     wrong = []
     for m in QUOTED.finditer(text):
         k, n = int(m.group(1)), int(m.group(2))
         if n == 0 or k > n:
-            wrong.append((text.count("\n", 0, m.start()) + 1, m.group(0), "not a count out of n"))
-            continue
-        lo, hi = wilson_interval(k, n)
-        want = f"{k}/{n} [{lo:.0%}, {hi:.0%}]"
+            want = "not a count out of n"
+        else:
+            lo, hi = wilson_interval(k, n)
+            want = f"{k}/{n} [{lo:.0%}, {hi:.0%}]"
         if m.group(0) != want:
             wrong.append((text.count("\n", 0, m.start()) + 1, m.group(0), want))
     return wrong
