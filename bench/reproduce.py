@@ -90,6 +90,9 @@ from pathlib import Path
 
 import yaml
 
+from bench.fit import csv_logger, fit_command, split_configs
+from bench.jsonio import atomic_json
+
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "bench" / "results"
 SIZE_FILE = ROOT / "bench" / "repro_cpu.yaml"
@@ -1059,57 +1062,41 @@ def atomic_copy(src: Path, dst: Path) -> None:
     os.replace(tmp, dst)
 
 
-def csv_logger(folder: Path) -> list[str]:
-    """Loss curves as CSV next to the run (no W&B process per row; LearningRateMonitor needs a logger)."""
-    return [
-        "--trainer.logger=lightning.pytorch.loggers.CSVLogger",
-        f"--trainer.logger.save_dir={folder}",
-        "--trainer.logger.version=0",  # a resumed fit keeps its checkpoints and log in version_0
-        "--trainer.enable_progress_bar=false",
-        f"--trainer.default_root_dir={folder}",
-    ]
-
-
 def fit_args(
-    task: str, row: Row, work: Path, s: dict, mae_ckpt: str | None, epochs: int | None = None
+    task: str,
+    row: Row,
+    work: Path,
+    s: dict,
+    mae_ckpt: str | None,
+    epochs: int | None = None,
+    seed: int | None = None,
+    run_dir: Path | None = None,
 ) -> list[str]:
     """The ``cli.py fit`` command of ``row``; the size overlay ``work/policy_size.yaml`` must exist.
-    ``epochs`` (a wall-clock budget's) replaces the size's max_epochs."""
-    overlay = work / "policy_size.yaml"
-    args = [
-        sys.executable,
-        str(ROOT / "cli.py"),
-        "fit",
-        "--config",
-        str(ROOT / "configs" / f"{task}_{row.method}.yaml"),
-    ]
-    extra = list(row.args)
-    while extra[:1] == ["--config"]:  # a decoder config goes before the CPU overlay, as the README says
-        args += ["--config", str(ROOT / extra[1])]
-        extra = extra[2:]
-    args += ["--config", str(ROOT / "configs" / "cpu.yaml")]
-    args += [
-        "--config",
-        str(overlay),
-        f"--data.init_args.data_dir={work / 'data'}",
-        f"--data.init_args.episodes={s['episodes']}",
-        *camera_args(s),
-        *csv_logger(home_of(work, s) / "runs" / row.key),
-    ]
-    if epochs is not None:
-        args.append(f"--trainer.max_epochs={epochs}")
-    if row.views is not None:
-        args.append(f"--model.init_args.views=[{','.join(row.views)}]")
+    ``epochs`` (a wall-clock budget's) replaces the size's max_epochs; ``seed`` (a training seed of
+    ``--train-seeds``) the configs' ``seed_everything``; ``run_dir`` the row's run folder."""
+    decoder_configs, extra = split_configs(row.args)  # a decoder config goes before the CPU overlay
     decoder = decoder_of(row.method, row.args)
-    if uses_mae(row):
-        args.append(f"--model.init_args.mae_ckpt={mae_ckpt}")
-    elif s.get("resnet"):  # the ResNet rows: each decoder family keeps its own kind of image tokens
-        args.append("--model.init_args.resnet=" + json.dumps(s["resnet"][decoder]))
+    model: list[str] = []
+    if not uses_mae(row) and s.get("resnet"):  # the ResNet rows: each decoder keeps its kind of tokens
+        model.append("--model.init_args.resnet=" + json.dumps(s["resnet"][decoder]))
     if decoder == "diffusion" and s.get("diffusion"):
-        args += [f"--model.init_args.decoder.init_args.{k}={v}" for k, v in s["diffusion"].items()]
+        model += [f"--model.init_args.decoder.init_args.{k}={v}" for k, v in s["diffusion"].items()]
     if row.views is None and s.get("selector"):  # MAE-Select and DP-Select
-        args += [f"--model.init_args.selector.init_args.{k}={v}" for k, v in s["selector"].items()]
-    return args + extra
+        model += [f"--model.init_args.selector.init_args.{k}={v}" for k, v in s["selector"].items()]
+    configs = [f"configs/{task}_{row.method}.yaml", *decoder_configs, "configs/cpu.yaml"]
+    return fit_command(
+        [*configs, work / "policy_size.yaml"],
+        data_dir=work / "data",
+        episodes=s["episodes"],
+        cameras=s.get("cameras"),
+        logger=csv_logger(run_dir or home_of(work, s) / "runs" / row.key),
+        seed=seed,
+        epochs=epochs,
+        views=row.views,
+        mae_ckpt=mae_ckpt if uses_mae(row) else None,
+        extra=[*model, *extra],
+    )
 
 
 def torch_load(ckpt: Path) -> dict:
@@ -1350,12 +1337,6 @@ def summary(report: dict) -> dict:
 
 
 # ------------------------------------------------------------------------------------------ results
-
-
-def atomic_json(path: Path, obj) -> None:
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(obj, indent=1))
-    os.replace(tmp, path)
 
 
 @contextmanager
