@@ -15,8 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PAGES = [
     ROOT / "README.md",
     ROOT / "BENCHMARKS.md",
-    ROOT / "bench" / "BENCHMARKS_intro.md",
-    *sorted((ROOT / "docs").glob("*.md")),
+    *sorted((ROOT / "docs").rglob("*.md")),  # the history pages (docs/history/) too
 ]
 QUOTED = re.compile(r"\b(\d+)/(\d+) \[(\d+)%, (\d+)%\]")
 

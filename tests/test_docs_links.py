@@ -1,11 +1,16 @@
 """The README and docs/ keep their promises: every relative link resolves (anchors included), every
 ``python cli.py <command>`` they quote exists (and, for collect/eval/table, parses with the
-command's own parser), and every repository path they quote (configs, scripts, sources) exists."""
+command's own parser), and every repository path they quote (configs, scripts, sources) exists.
+The history pages (docs/history/) keep the notes as they were written: a path they quote may be gone
+from the tree, but it must exist at the commit the page names ("as of commit `<hash>`")."""
 
 from __future__ import annotations
 
 import re
 import shlex
+import subprocess
+from fnmatch import fnmatch
+from functools import cache
 from pathlib import Path
 
 import pytest
@@ -13,7 +18,9 @@ import pytest
 import cli
 
 ROOT = Path(__file__).resolve().parents[1]
-PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
+HISTORY = ROOT / "docs" / "history"
+AS_OF = re.compile(r"as of commit `([0-9a-f]{7,40})`")
 REPO_DIRS = ("configs/", "scripts/", "bench/", "maeselect/", "tests/", "docs/")
 
 LINK = re.compile(r"(?<!!)\[[^\]]*\]\(([^)\s]+)\)|!\[[^\]]*\]\(([^)\s]+)\)")
@@ -37,10 +44,21 @@ def anchors(page: Path) -> set[str]:
     return {slug(m) for m in re.findall(r"^#+\s+(.*)$", text, flags=re.M)}
 
 
+def linked_from(page: Path) -> set[Path]:
+    """The files ``page`` links to, resolved (anchors dropped)."""
+    targets = (a or b for a, b in LINK.findall(page.read_text()))
+    return {(page.parent / t.partition("#")[0]).resolve() for t in targets if not re.match(r"[a-z]+:", t)}
+
+
 def test_readme_links_every_docs_page():
-    linked = {m[0] for m in LINK.findall((ROOT / "README.md").read_text())}
-    missing = [ids(p) for p in PAGES[1:] if ids(p) not in linked]
+    # docs/history/ is linked through its index, which must link each of its pages.
+    linked = linked_from(ROOT / "README.md")
+    current = [p for p in PAGES[1:] if HISTORY not in p.parents or p == HISTORY / "README.md"]
+    missing = [ids(p) for p in current if p not in linked]
     assert not missing, f"README.md does not link {missing}"
+    index = HISTORY / "README.md"
+    unlisted = [ids(p) for p in sorted(HISTORY.rglob("*.md")) if p != index and p not in linked_from(index)]
+    assert not unlisted, f"{ids(index)} does not list {unlisted}"
 
 
 @pytest.mark.parametrize("page", PAGES, ids=ids)
@@ -66,7 +84,9 @@ def _commands(page: Path) -> list[list[str]]:
     prose = re.sub(r"```.*?```", "", text, flags=re.S)
     spans = [m.replace("\n", " ") for m in re.findall(r"`([^`]+)`", prose)]
     found = [m for chunk in [*blocks, *spans] for m in COMMAND.findall(chunk)]
-    return [shlex.split(m.replace("<", "").replace(">", "")) for m in found]
+    # A placeholder such as <task> or <the row's last.ckpt> stands for one argument.
+    one_word = lambda m: re.sub(r"[\s'\"]+", "_", m.group(1))  # noqa: E731
+    return [shlex.split(re.sub(r"<([^<>]*)>", one_word, m)) for m in found]
 
 
 @pytest.mark.parametrize("page", PAGES, ids=ids)
@@ -89,16 +109,38 @@ def test_quoted_commands_exist_and_parse(page):
                 pytest.fail(f"{ids(page)}: 'python cli.py {' '.join(args)}' does not parse")
 
 
+@cache
+def files_at(commit: str) -> tuple[str, ...] | None:
+    """Every file and folder of the tree at ``commit``; None where git or the commit is not here."""
+    try:
+        out = subprocess.run(
+            ["git", "ls-tree", "-r", "-t", "--name-only", commit], cwd=ROOT, capture_output=True, text=True
+        )
+    except FileNotFoundError:
+        return None
+    return tuple(out.stdout.split()) if out.returncode == 0 else None
+
+
+def exists(path: str, files: tuple[str, ...] | None = None) -> bool:
+    """Whether ``path`` exists in the work tree (``files`` None) or among ``files``; a pattern such as
+    configs/<task>_dp.yaml must match something."""
+    pattern = re.sub(r"<[^>]*>|\*+", "*", path) if "<" in path or "*" in path else None
+    if files is None:
+        return bool(list(ROOT.glob(pattern))) if pattern else (ROOT / path).exists()
+    return any(fnmatch(f, pattern) for f in files) if pattern else path in files
+
+
 @pytest.mark.parametrize("page", PAGES, ids=ids)
 def test_quoted_repository_paths_exist(page):
-    missing = []
-    for path in sorted(set(PATH.findall(page.read_text()))):
-        path = path.rstrip(".")
-        if path.startswith("bench/results/") or "/." in path:  # what benchmarks and scripts build
-            continue
-        if "<" in path or "*" in path:  # a pattern such as configs/<task>_dp.yaml: something must match
-            if not list(ROOT.glob(re.sub(r"<[^>]*>|\*+", "*", path))):
-                missing.append(path)
-        elif not (ROOT / path).exists():
-            missing.append(path)
+    text = page.read_text()
+    quoted = {p.rstrip(".") for p in PATH.findall(text)}
+    # bench/results/ and dotted paths are what benchmarks and scripts build.
+    missing = sorted(p for p in quoted if not p.startswith("bench/results/") and "/." not in p and not exists(p))
+    if missing and HISTORY in page.parents:
+        commit = AS_OF.search(text)
+        assert commit, f"{ids(page)} quotes {missing}, gone from the tree, and names no 'as of commit `<hash>`'"
+        files = files_at(commit.group(1))
+        if files is None:
+            pytest.skip(f"{ids(page)} quotes paths as of commit {commit.group(1)}, which this clone lacks")
+        missing = [p for p in missing if not exists(p, files)]
     assert not missing, f"{ids(page)} quotes paths that do not exist: {missing}"
