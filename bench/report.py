@@ -1,15 +1,15 @@
-"""Print the README's speed and expert tables from the JSON files under bench/results/.
+"""Print docs/performance.md's speed and expert tables from the JSON files under bench/results/.
 
-.venv/bin/python bench/report.py            # Markdown on stdout
+    .venv/bin/python -m bench report            # Markdown on stdout
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
-from pathlib import Path
 
-RESULTS = Path(__file__).resolve().parent / "results"
+from bench.paths import RESULTS
 
 
 def load(name: str) -> dict | None:
@@ -182,40 +182,8 @@ def profile(d: dict) -> list[str]:
     ]
 
 
-def fast_paths(d: dict) -> list[str]:
-    lines = [
-        f"Fast paths, each side by side with the default (`{d['command']}`, {d['device']}):",
-        "",
-        "| method | variant | default samples/s | variant samples/s | speedup | max rel. loss difference |",
-        "|---|---|---|---|---|---|",
-    ]
-    for r in d["rows"]:
-        if "speedup" in r:
-            lines.append(
-                f"| {r['method']} | {r['variant']} | {r['default_samples_per_s']} | "
-                f"{r['variant_samples_per_s']} | {r['speedup']}x | {r['max_rel_loss_diff']} |"
-            )
-        else:
-            lines.append(f"| {r['method']} | {r['variant']} | {r['status']} | | | |")
-    return lines
-
-
-def threads(d: dict) -> list[str]:
-    lines = [
-        f"Threads or processes (`{d['command']}`, {d['cpus']} cores): summed training samples/s.",
-        "",
-        "| method | 1 run x 2 threads | 2 runs x 1 thread | ratio | better |",
-        "|---|---|---|---|---|",
-    ]
-    for m, s in d["summary"].items():
-        lines.append(
-            f"| {m} | {s['1x2_samples_per_s']} | {s['2x1_samples_per_s']} | {s['2x1_over_1x2']} "
-            f"| {s['better']} |"
-        )
-    return lines
-
-
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args(argv)
     for name, fn in (
         ("expert_success", experts),
         ("sim_speed", sim),
@@ -224,8 +192,6 @@ def main() -> int:
         ("policy_speed", policy),
         ("perf", perf),
         ("profile", profile),
-        ("fast_paths", fast_paths),
-        ("threads", threads),
         ("gpu/mae_speed", mae),
         ("gpu/perf", perf),
     ):
