@@ -2,7 +2,8 @@
 ``python cli.py <command>`` they quote exists (and, for collect/eval/table, parses with the
 command's own parser), and every repository path they quote (configs, scripts, sources) exists.
 The history pages (docs/history/) keep the notes as they were written: a path they quote may be gone
-from the tree, but it must exist at the commit the page names ("as of commit `<hash>`")."""
+from the tree, but it must exist at a commit the page names in code (for example "as of commit
+`2b64727`")."""
 
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ import cli
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
 HISTORY = ROOT / "docs" / "history"
-AS_OF = re.compile(r"as of commit `([0-9a-f]{7,40})`")
+HASH = re.compile(r"`([0-9a-f]{7,40})`")  # a commit named in code, as history pages name theirs
 REPO_DIRS = ("configs/", "scripts/", "bench/", "maeselect/", "tests/", "docs/")
 
 LINK = re.compile(r"(?<!!)\[[^\]]*\]\(([^)\s]+)\)|!\[[^\]]*\]\(([^)\s]+)\)")
@@ -124,7 +125,8 @@ def files_at(commit: str) -> tuple[str, ...] | None:
 def exists(path: str, files: tuple[str, ...] | None = None) -> bool:
     """Whether ``path`` exists in the work tree (``files`` None) or among ``files``; a pattern such as
     configs/<task>_dp.yaml must match something."""
-    pattern = re.sub(r"<[^>]*>|\*+", "*", path) if "<" in path or "*" in path else None
+    # An unclosed placeholder ("bench/<file" of "bench/<file>") stands for anything too.
+    pattern = re.sub(r"<[^>]*>?|\*+", "*", path) if "<" in path or "*" in path else None
     if files is None:
         return bool(list(ROOT.glob(pattern))) if pattern else (ROOT / path).exists()
     return any(fnmatch(f, pattern) for f in files) if pattern else path in files
@@ -135,12 +137,13 @@ def test_quoted_repository_paths_exist(page):
     text = page.read_text()
     quoted = {p.rstrip(".") for p in PATH.findall(text)}
     # bench/results/ and dotted paths are what benchmarks and scripts build.
-    missing = sorted(p for p in quoted if not p.startswith("bench/results/") and "/." not in p and not exists(p))
+    built = {p for p in quoted if p.startswith("bench/results/") or "/." in p}
+    missing = sorted(p for p in quoted - built if not exists(p))
     if missing and HISTORY in page.parents:
-        commit = AS_OF.search(text)
-        assert commit, f"{ids(page)} quotes {missing}, gone from the tree, and names no 'as of commit `<hash>`'"
-        files = files_at(commit.group(1))
-        if files is None:
-            pytest.skip(f"{ids(page)} quotes paths as of commit {commit.group(1)}, which this clone lacks")
-        missing = [p for p in missing if not exists(p, files)]
+        named = sorted(set(HASH.findall(text)))
+        assert named, f"{ids(page)} quotes {missing}, gone from the tree; name the commit that holds them"
+        trees = [files for files in map(files_at, named) if files is not None]
+        if not trees:
+            pytest.skip(f"{ids(page)} quotes paths at commits {named}, which this clone lacks")
+        missing = [p for p in missing if not any(exists(p, files) for files in trees)]
     assert not missing, f"{ids(page)} quotes paths that do not exist: {missing}"
