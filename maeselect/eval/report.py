@@ -2,38 +2,36 @@
 
 At the paper's 50 trials one success is 2 points and the 95% interval of a 50% rate spans about
 +-14 points, so every rate goes out with its Wilson score interval (well behaved at 0% and 100%,
-unlike the normal approximation). Files are written atomically (temporary file, then os.replace),
-so a reader never sees half an eval.json.
+unlike the normal approximation; scipy's, through :mod:`maeselect.eval.stats`). Files are written
+atomically (temporary file, then os.replace), so a reader never sees half an eval.json.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import os
 import tempfile
 from collections import Counter
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
+from maeselect.eval import stats
+
 Z95 = 1.959963984540054
 """The 97.5% quantile of the standard normal: a two-sided 95% interval."""
 
 
 def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion ``successes / n``; (0, 1) when n = 0."""
-    if n < 0 or not 0 <= successes <= n:
-        raise ValueError(f"need 0 <= successes <= n; got successes={successes}, n={n}")
-    if n == 0:
-        return 0.0, 1.0
-    p = successes / n
-    z2 = z * z
-    centre = p + z2 / (2 * n)
-    half = z * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
-    denom = 1 + z2 / n
-    lo, hi = (centre - half) / denom, (centre + half) / denom
-    # At the ends the bound is exact in theory; do not let rounding noise (1e-18) leak out.
-    return (0.0 if successes == 0 else max(0.0, lo)), (1.0 if successes == n else min(1.0, hi))
+    """Wilson score interval of a binomial proportion ``successes / n``; (0, 1) when n = 0.
+
+    Kept for its callers: the interval is :func:`maeselect.eval.stats.wilson` (scipy's), at the
+    two-sided confidence of the normal quantile ``z`` (``Z95``: 95%).
+    """
+    if z == Z95:
+        return stats.wilson(successes, n)
+    from scipy.stats import norm
+
+    return stats.wilson(successes, n, confidence=float(2 * norm.cdf(z) - 1))
 
 
 def view_label(views: Sequence[str]) -> str:
