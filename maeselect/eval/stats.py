@@ -72,7 +72,9 @@ def pool(per_seed: list[dict]) -> dict:
     for i, item in enumerate(per_seed):
         missing = [key for key in ("seed", "successes", "n_episodes") if key not in item]
         if missing:
-            raise ValueError(f"pool: per_seed[{i}] lacks {missing}; each item needs seed, successes, n_episodes")
+            raise ValueError(
+                f"pool: per_seed[{i}] lacks {missing}; each item needs seed, successes, n_episodes"
+            )
         seed, k, n = item["seed"], item["successes"], item["n_episodes"]
         if seed in seen:
             raise ValueError(
@@ -81,12 +83,16 @@ def pool(per_seed: list[dict]) -> dict:
             )
         seen.add(seed)
         if not (isinstance(k, int) and isinstance(n, int)) or n < 1 or not 0 <= k <= n:
-            raise ValueError(f"pool: seed {_seed_label(seed)} has successes={k!r}, n_episodes={n!r}; "
-                             "need integers with 0 <= successes <= n_episodes and n_episodes >= 1")
+            raise ValueError(
+                f"pool: seed {_seed_label(seed)} has successes={k!r}, n_episodes={n!r}; "
+                "need integers with 0 <= successes <= n_episodes and n_episodes >= 1"
+            )
         outcomes = item.get("outcomes")
         if outcomes is not None and (len(outcomes) != n or sum(map(bool, outcomes)) != k):
-            raise ValueError(f"pool: seed {_seed_label(seed)}'s outcomes ({sum(map(bool, outcomes))}/"
-                             f"{len(outcomes)}) disagree with successes/n_episodes ({k}/{n})")
+            raise ValueError(
+                f"pool: seed {_seed_label(seed)}'s outcomes ({sum(map(bool, outcomes))}/"
+                f"{len(outcomes)}) disagree with successes/n_episodes ({k}/{n})"
+            )
         k_total += k
         n_total += n
     lo, hi = wilson(k_total, n_total)

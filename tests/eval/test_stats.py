@@ -67,7 +67,9 @@ def test_pool_refuses_bad_input():
     with pytest.raises(ValueError, match="empty"):
         stats.pool([])
     with pytest.raises(ValueError, match="seed 3 appears twice"):
-        stats.pool([{"seed": 3, "successes": 1, "n_episodes": 2}, {"seed": 3, "successes": 0, "n_episodes": 2}])
+        stats.pool(
+            [{"seed": 3, "successes": 1, "n_episodes": 2}, {"seed": 3, "successes": 0, "n_episodes": 2}]
+        )
     with pytest.raises(ValueError, match=r"lacks \['n_episodes'\]"):
         stats.pool([{"seed": 0, "successes": 1}])
     with pytest.raises(ValueError, match="0 <= successes <= n_episodes"):
