@@ -3,8 +3,8 @@
 # dropout 0.5, the diffusion decoder predicting the clean chunk without dropout, the selector at the
 # MV-MAE's width) and the row mae_select_cf_heads of bench/results/repro_box_in_bin.json (the
 # counterfactual selector objective, one decoder per camera: 17/50 there after 10 epochs), trained
-# 6 epochs instead of 10 so that it fits an hour on one thread.
-trainer: {max_epochs: 6, limit_train_batches: null, limit_val_batches: 4, enable_progress_bar: false}
+# 4 epochs instead of 10 (stage two from epoch 2) so that it fits 40 minutes on one loaded thread.
+trainer: {max_epochs: 4, limit_train_batches: null, limit_val_batches: 4, enable_progress_bar: false}
 model:
   init_args:
     state_dropout: 0.5
