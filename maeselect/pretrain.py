@@ -56,6 +56,13 @@ class MAEPretrainModule(pl.LightningModule):
         image_log_every_n_epochs: log the reconstruction grid every this many epochs (and at the last);
             0 disables it.
         image_log_samples: samples (rows) in the grid.
+        consistency_weight: weight of a cross-view consistency term added to Eq. 1 (*beyond the
+            paper*, issue 45): :meth:`MVMAE.cross_view_distance`, the relative distance between the
+            contexts of one frame seen from each single camera, so that the decoder learns to make
+            C_t the same whichever camera was seen, as the paper assumes it does. 0 (the default, the
+            paper) leaves the term out and costs nothing.
+        consistency_samples: how many samples of each training batch the term is computed on (its
+            V extra context passes cost about twice a masked pass each); None: the whole batch.
         image_size, frame_size, chunk_size, task: linked from the data module by ``maeselect.train``
             (the network's input side = crop or frame, the stored frame side, T, the task id);
             ``image_size`` must equal the MV-MAE's, the others are recorded in the checkpoint.
@@ -73,6 +80,8 @@ class MAEPretrainModule(pl.LightningModule):
         qpos_norm: str = "minmax",
         image_log_every_n_epochs: int = 5,
         image_log_samples: int = 4,
+        consistency_weight: float = 0.0,
+        consistency_samples: int | None = None,
         image_size: int | None = None,
         frame_size: int | None = None,
         chunk_size: int | None = None,
@@ -100,6 +109,11 @@ class MAEPretrainModule(pl.LightningModule):
             raise ValueError(
                 "MAEPretrainModule needs lr > 0, weight_decay >= 0, warmup_epochs >= 0 and "
                 f"min_lr_ratio in [0, 1]; got {lr}, {weight_decay}, {warmup_epochs}, {min_lr_ratio}"
+            )
+        if consistency_weight < 0 or (consistency_samples is not None and consistency_samples < 1):
+            raise ValueError(
+                "MAEPretrainModule needs consistency_weight >= 0 and consistency_samples >= 1 (or null "
+                f"for the whole batch); got {consistency_weight}, {consistency_samples}"
             )
         self.save_hyperparameters(ignore=["mae"])
         # Saved as the nested class_path dict the CLI writes (not the module), so both the CLI's and a
@@ -185,10 +199,18 @@ class MAEPretrainModule(pl.LightningModule):
     def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
         images, qpos = self._inputs(batch)
         out = self.mae(images, qpos)
-        self.log(
-            "train/loss", out.loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=images.shape[0]
-        )
-        return out.loss
+        loss = out.loss
+        weight = self.hparams.get("consistency_weight", 0.0)
+        if weight > 0:
+            k = self.hparams.get("consistency_samples") or images.shape[0]
+            distance = self.mae.cross_view_distance(images[:k], qpos[:k])
+            loss = loss + weight * distance
+            self.log("train/mae_loss", out.loss, on_step=True, on_epoch=True, batch_size=images.shape[0])
+            self.log(
+                "train/cross_view", distance, on_step=True, on_epoch=True, batch_size=min(k, len(images))
+            )
+        self.log("train/loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=images.shape[0])
+        return loss
 
     def on_validation_epoch_start(self) -> None:
         self._val_generator = torch.Generator(device=self.device).manual_seed(VIS_SEED)
@@ -196,7 +218,11 @@ class MAEPretrainModule(pl.LightningModule):
     def validation_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
         images, qpos = self._inputs(batch)
         out = self.mae(images, qpos, generator=self._val_generator)
+        # val/loss stays Eq. 1 alone, so runs with and without the consistency term compare on it.
         self.log("val/loss", out.loss, on_epoch=True, prog_bar=True, batch_size=images.shape[0])
+        if self.hparams.get("consistency_weight", 0.0) > 0:
+            distance = self.mae.cross_view_distance(images, qpos)
+            self.log("val/cross_view", distance, on_epoch=True, batch_size=images.shape[0])
         if batch_idx == 0:
             k = self.hparams.image_log_samples
             self._vis_batch = (images[:k].detach(), qpos[:k].detach())

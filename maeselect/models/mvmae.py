@@ -20,6 +20,19 @@ Data flow (``B`` batch, ``V`` views, ``N_p`` patches per view, ``D`` encoder wid
 all mask tokens, and the decoder's final hidden states for all ``V * N_p`` patch tokens returned.
 ``encode`` is the encoder-only variant (the MAE-Encoder ablation, Table 3).
 
+How C_t is read out (``context_readout``; issue 45, beyond the paper):
+
+- ``"all"`` (the paper, the default): every token of every view, ``(B, V * N_p, D_d)``.
+- ``"view_mean"``: per patch position the mean over the V view blocks, ``(B, N_p, D_d)``. If the
+  decoder's estimate of an unseen view matched that view's own encoding, this readout would be the same
+  whichever camera was seen; no token says which camera's block it came from. It is a readout only
+  (the same weights, the same pretraining), so it can be measured on any checkpoint
+  (``bench/view_invariance.py``).
+
+``cross_view_distance(images, qpos)`` is the relative distance between the contexts of one frame seen
+from each single camera, the quantity the paper assumes small; ``maeselect.pretrain`` can add it to
+Eq. 1 as a cross-view consistency term (``consistency_weight``, default 0: not in the paper).
+
 Reconstruction target and loss (``target``, ``loss_on``) and the choice made in ``configs/mae/``:
 
 - ``target="pixels"`` (Eq. 1: the images themselves, in [0, 1]), ``"pixels_norm"`` (each patch
@@ -51,6 +64,18 @@ from maeselect.models.stem import STEMS, build_stem
 
 TARGETS = ("pixels", "pixels_norm", "features")
 LOSS_ON = ("masked", "all")
+READOUTS = ("all", "view_mean")
+"""Choices of ``context_readout`` (module docstring)."""
+
+
+def relative_distance(a: torch.Tensor, b: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
+    """``|a - b| / mean(|a|, |b|)`` per sample, norms over every dim but the first.
+
+    a, b (B, ...) -> (B,). Relative, so a model cannot shrink it by scaling its states down; 0 for
+    identical inputs, at most 2.
+    """
+    a, b = a.flatten(1).float(), b.flatten(1).float()
+    return (a - b).norm(dim=1) / (0.5 * (a.norm(dim=1) + b.norm(dim=1)) + eps)
 
 
 @dataclass
@@ -93,6 +118,8 @@ class MVMAE(nn.Module):
         masked_views: views removed whole per sample (clamped to V - 1, so never all views).
         target: ``"pixels"``, ``"pixels_norm"`` or ``"features"`` (module docstring).
         loss_on: ``"masked"`` or ``"all"`` patches (module docstring).
+        context_readout: ``"all"`` (the paper) or ``"view_mean"`` tokens of :meth:`context` (module
+            docstring); checkpoints written before this option read ``"all"``.
     """
 
     def __init__(
@@ -113,6 +140,7 @@ class MVMAE(nn.Module):
         masked_views: int = 1,
         target: str = "pixels",
         loss_on: str = "masked",
+        context_readout: str = "all",
     ):
         super().__init__()
         self.config = dict(
@@ -120,7 +148,7 @@ class MVMAE(nn.Module):
             embed_dim=embed_dim, depth=depth, num_heads=num_heads, decoder_embed_dim=decoder_embed_dim,
             decoder_depth=decoder_depth, decoder_num_heads=decoder_num_heads, mlp_ratio=mlp_ratio,
             state_dim=state_dim, mask_ratio=mask_ratio, masked_views=masked_views, target=target,
-            loss_on=loss_on,
+            loss_on=loss_on, context_readout=context_readout,
         )  # fmt: skip
         """Constructor arguments, so a checkpoint can rebuild the module (``checkpoints.load_mvmae``)."""
         self._validate()
@@ -137,6 +165,7 @@ class MVMAE(nn.Module):
         """Patches kept in every view that is not removed whole."""
         self.target = target
         self.loss_on = loss_on
+        self.context_readout = context_readout
         self.state_dim = state_dim
 
         self.stem = build_stem(stem, patch_size)
@@ -176,6 +205,8 @@ class MVMAE(nn.Module):
             raise ValueError(f"MVMAE target {c['target']!r} is not one of {TARGETS}")
         if c["loss_on"] not in LOSS_ON:
             raise ValueError(f"MVMAE loss_on {c['loss_on']!r} is not one of {LOSS_ON}")
+        if c["context_readout"] not in READOUTS:
+            raise ValueError(f"MVMAE context_readout {c['context_readout']!r} is not one of {READOUTS}")
         if not 0.0 <= c["mask_ratio"] < 1.0:
             raise ValueError(f"MVMAE mask_ratio must be in [0, 1); got {c['mask_ratio']}")
         if c["masked_views"] < 0:
@@ -371,14 +402,21 @@ class MVMAE(nn.Module):
         if n > 1 and bool((view_ids.sort(dim=1).values.diff(dim=1) == 0).any()):
             raise ValueError(f"MVMAE view_ids repeat a view within a sample: {view_ids.tolist()}")
 
-    def context(self, views: torch.Tensor, view_ids: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor:
+    def context(
+        self, views: torch.Tensor, view_ids: torch.Tensor, qpos: torch.Tensor, readout: str | None = None
+    ) -> torch.Tensor:
         """C_t = g_phi(f_phi(o_t^v), s_t): the estimated multi-view context.
 
         views (B, n, 3, H, W) float [0, 1], 1 <= n <= V, fully visible (no patch masking); view_ids
         (B, n) long, which view each is; qpos (B, S) normalised. Every patch of the views not given is a
-        mask token. Returns the decoder's final hidden states (B, V * N_p, D_d), view-major
-        (token ``v * N_p + i`` is patch ``i`` of view ``v``). Differentiable w.r.t. ``views``.
+        mask token. With ``readout`` ``"all"`` returns the decoder's final hidden states
+        (B, V * N_p, D_d), view-major (token ``v * N_p + i`` is patch ``i`` of view ``v``); with
+        ``"view_mean"`` their mean over the views (B, N_p, D_d). ``readout`` None: the model's
+        ``context_readout``. Differentiable w.r.t. ``views``.
         """
+        readout = self.context_readout if readout is None else readout
+        if readout not in READOUTS:
+            raise ValueError(f"MVMAE context readout {readout!r} is not one of {READOUTS}")
         self._check_images(views, "views", self.num_views)
         self._check_view_ids(views, view_ids)
         self._check_qpos(qpos, views.shape[0])
@@ -386,7 +424,39 @@ class MVMAE(nn.Module):
         latent = self.run_encoder(self.embed(views, view_ids).flatten(1, 2))
         patch = torch.arange(self.num_patches, device=views.device)
         index = (view_ids[..., None] * self.num_patches + patch).flatten(1)
-        return self.run_decoder(latent, index, qpos)
+        hidden = self.run_decoder(latent, index, qpos)
+        if readout == "view_mean":
+            return hidden.view(hidden.shape[0], self.num_views, self.num_patches, -1).mean(dim=1)
+        return hidden
+
+    def cross_view_distance(self, images: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor:
+        """Mean relative distance between the contexts of one frame seen from each single camera.
+
+        images (B, V, 3, H, W) float [0, 1] (all views of the same instants), qpos (B, S) normalised
+        -> scalar: the mean over samples and over view pairs (a, b), a < b, of
+        :func:`relative_distance` between ``context(images[:, a])`` and ``context(images[:, b])``,
+        every token (readout ``"all"``). The paper assumes the decoder makes C_t nearly the same
+        whichever camera was seen; pulling this down in pretraining is *beyond the paper* (issue 45).
+        A relative distance and not a squared error, so that the term cannot be lowered by shrinking
+        the decoder's states (its final LayerNorm's gain) instead of aligning them. 0 when V = 1.
+        """
+        self._check_images(images, "images")
+        if images.shape[1] != self.num_views:
+            raise ValueError(f"MVMAE images hold {images.shape[1]} views; the model has {self.num_views}")
+        b = images.shape[0]
+        if self.num_views == 1:
+            return images.new_zeros(())
+        ids = torch.arange(self.num_views, device=images.device)
+        contexts = [
+            self.context(images[:, v : v + 1], ids[v].expand(b, 1), qpos, readout="all")
+            for v in range(self.num_views)
+        ]
+        pairs = [
+            relative_distance(contexts[a], contexts[c])
+            for a in range(self.num_views)
+            for c in range(a + 1, self.num_views)
+        ]
+        return torch.stack(pairs).mean()
 
     def encode(self, views: torch.Tensor, view_ids: torch.Tensor) -> torch.Tensor:
         """Encoder-only tokens f_phi(o_t^v) (MAE-Encoder ablation).
