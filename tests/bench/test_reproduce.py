@@ -1,19 +1,16 @@
 """bench/reproduce.py end to end at a toy size: real collection, MV-MAE pretraining, Lightning fits,
-closed-loop evaluation, the results JSON, resumption and BENCHMARKS.md."""
+closed-loop evaluation, the results JSON (pooled over training seeds), resumption, BENCHMARKS.md and
+the run logs."""
 
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import pytest
 import yaml
 
-ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "bench"))
-
-import reproduce  # noqa: E402
+from bench import benchmarks, reproduce
 
 TOY = {
     "episodes": 2,
@@ -50,6 +47,11 @@ def toy(tmp_path, monkeypatch):
     monkeypatch.setattr(reproduce, "SIZE_FILE", size)
     monkeypatch.setattr(reproduce, "RESULTS", results)
     return tmp_path
+
+
+def logs(toy: Path) -> str:
+    """The generated run logs beside the toy results."""
+    return (toy / "results" / "run_logs.md").read_text()
 
 
 def run(toy: Path, *args: str) -> dict:
@@ -93,14 +95,21 @@ def test_rows_train_evaluate_resume_and_report(toy, capsys):
     md = (toy / "B.md").read_text()
     assert "## Table 1" in md and "| Diffusion Policy |" in md and "| MAE-Select |" in md
     assert md.index("| Diffusion Policy |") < md.index("| MAE-Select |")  # fixed views first, always
-    assert "pick_up_cup front" in md and "views chosen per task phase" in md
-    assert f"| {rows['dp_front']['val_action_l1']:.4f} |" in md
-    # Each table has a twin that shows how far every row got through the task's stages.
-    assert "Stages reached, % of the episodes (pick_up_cup: " in md
+    assert "pick_up_cup front" in md and "views chosen per task phase" in logs(toy)
+    assert f"| {rows['dp_front']['val_action_l1']:.4f} |" in logs(toy)
+    # Each table has a twin, in the run logs, that shows how far every row got through the stages.
+    assert "Stages reached, % of the episodes, Table 1" in logs(toy) and "(pick_up_cup: " in logs(toy)
     dp_stages = " / ".join(f"{100 * v:.0f}" for v in rows["dp_front"]["stage_fractions"].values())
-    assert f"| Diffusion Policy | {dp_stages} |" in md
+    assert f"| Diffusion Policy | {dp_stages} |" in logs(toy)
     assert (toy / "results" / "repro_pick_up_cup_stages.png").stat().st_size > 0 and "_stages.png)" in md
-    assert f"({views_png})" in md and f"({grid})" in md
+    assert f"({views_png.name})" in logs(toy) and f"({grid})" in md
+    # Trained once at the configs' seed: the row pools that one seed, with each episode's outcome.
+    for r in rows.values():
+        assert r["train_seeds"] == [0] and len(r["per_seed"]) == 1
+        (one,) = r["per_seed"]
+        assert (one["seed"], one["successes"], one["n_episodes"]) == (0, r["successes"], r["n_episodes"])
+        assert len(one["outcomes"]) == 2 and sum(one["outcomes"]) == r["successes"]
+    assert len(md.splitlines()) <= benchmarks.MAX_LINES
 
     # Resume: finished rows with the same settings are not run again.
     again = run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")
@@ -130,14 +139,14 @@ def test_rows_train_evaluate_resume_and_report(toy, capsys):
     stored["rows"]["mae_select"]["mae_ckpt_sha256"] = "0" * 16
     path.write_text(json.dumps(stored))
     assert reproduce.main(["--report", "--benchmarks", str(toy / "B.md")]) == 0
-    md = (toy / "B.md").read_text()
-    assert f"(on MV-MAE 00000000, not the task's {mae_sha[:8]})" in md and f"sha256 {mae_sha[:8]}." in md
+    assert f"(on MV-MAE 00000000, not the task's {mae_sha[:8]})" in logs(toy)
+    assert f"sha256 {mae_sha[:8]}." in logs(toy)
     capsys.readouterr()
     rerun = run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")["rows"]
     assert f"the MV-MAE is now {mae_sha}; run again on it: mae_select\n" in capsys.readouterr().out
     assert rerun["mae_select"]["mae_ckpt_sha256"] == mae_sha and rerun["dp_front"] == rows["dp_front"]
     # The flag's own wording: the hand-written intro may name MV-MAEs too.
-    assert ", not the task's " not in (toy / "B.md").read_text()
+    assert ", not the task's " not in logs(toy)
 
     # Machines do not all collect the same demonstrations: each row records those it was trained
     # on; one trained on others is flagged, and the next call that names it trains it again here.
@@ -147,12 +156,12 @@ def test_rows_train_evaluate_resume_and_report(toy, capsys):
     stored["rows"]["dp_front"]["data_sha256"] = "1" * 16
     path.write_text(json.dumps(stored))
     assert reproduce.main(["--report", "--benchmarks", str(toy / "B.md")]) == 0
-    assert f"(on demonstrations 11111111, not the task's {data_sha[:8]})" in (toy / "B.md").read_text()
+    assert f"(on demonstrations 11111111, not the task's {data_sha[:8]})" in logs(toy)
     capsys.readouterr()
     redone = run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")["rows"]
     assert f"the demonstrations are now {data_sha}; run again on them: dp_front\n" in capsys.readouterr().out
     assert redone["dp_front"]["data_sha256"] == data_sha and redone["mae_select"] == rerun["mae_select"]
-    assert ", not the task's " not in (toy / "B.md").read_text()
+    assert ", not the task's " not in logs(toy)
 
     # The MV-MAE travels to another machine (here another work folder, which collects the same
     # demonstrations): its rows load those weights instead of pretraining anew.
@@ -209,7 +218,7 @@ def test_rows_train_evaluate_resume_and_report(toy, capsys):
     # The collecting call's wall time is kept, not that of a later call that found the data there.
     assert third["collect"] == res["collect"] and not res["collect"]["already_present"]
     assert third["rows"]["mae_select"]["settings"] != third["rows"]["dp_front"]["settings"]
-    assert "other settings" in (toy / "B.md").read_text()  # a stale row is flagged, not mixed in
+    assert "other settings" in logs(toy)  # a stale row is flagged, not mixed in
 
     # Longer MV-MAE pretraining touches only the MAE rows: the ResNet baseline is kept as it was.
     TOY2["mae"]["trainer"]["max_epochs"] = 2
@@ -601,7 +610,7 @@ def test_equal_wall_clock_budget_reuses_trains_and_reports(toy):
     # The report is built from the main results, with the budget folder as its own table.
     md = (toy / "B.md").read_text()
     assert "## Table 1" in md and "## pick_up_cup: equal training wall-clock" in md
-    assert f"{reproduce.pct(r)}, 1 ep" in md
+    assert f"| `mae_select` | {benchmarks.pct(r)} | " in md and " | 1 |" in md
     # A row the reference never ran has no time per epoch: the error names it and the file.
     with pytest.raises(SystemExit, match=r"'dp_wrist'.*repro_pick_up_cup\.json"):
         call("dp_wrist")
@@ -642,11 +651,7 @@ def test_a_results_folder_of_another_size_gets_its_own_tables(toy):
     assert row["epochs"] == 3 and row["steps"] == 6
     md = (toy / "B.md").read_text()
     section = md[md.index("## pick_up_cup: 3 epochs a row (`bench/results/more/`)") :]
-    assert f"| Diffusion Policy | {reproduce.pct(row)} |" in section
-    assert (
-        f"| `dp_front` | {reproduce.pct(row)} | {row['train_wall_s'] / 60:.1f} | - | {row['commit']} |"
-        in section
-    )
+    assert f"| `dp_front` | {benchmarks.pct(row)} | " in section and " | 3 |" in section
     assert "## pick_up_cup: equal training wall-clock" not in md  # no budget, so no budget table
 
 
