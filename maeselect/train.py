@@ -36,6 +36,9 @@ from lightning.pytorch.cli import LightningArgumentParser, LightningCLI  # noqa:
 
 from maeselect import quiet  # noqa: E402
 
+TRAIN_SEED_KEY = "seed_everything"
+"""Checkpoint entry with the run's ``seed_everything`` (its training seed), read by ``cli.py eval``."""
+
 
 def _network_size(image_size: int, crop_size: int | None) -> int:
     """The side of the images the networks see: the crop when cropping, else the frame."""
@@ -69,10 +72,25 @@ class MAESelectCLI(LightningCLI):
     def instantiate_trainer(self, **kwargs) -> L.Trainer:
         trainer = super().instantiate_trainer(**kwargs)
         quiet.quiet_wandb(trainer)
+        # After _set_seed: a config's `seed_everything: true` has become the drawn integer by now.
+        seed = self._get(self.config, "seed_everything")
+        if isinstance(seed, int) and not isinstance(seed, bool):
+            trainer.callbacks.append(RecordTrainSeed(seed))
         return trainer
 
     def before_fit(self) -> None:
         check_output_dirs(self.trainer)
+
+
+class RecordTrainSeed(L.Callback):
+    """Writes the run's training seed into every checkpoint (``ckpt["seed_everything"]``), so that an
+    evaluation can say which training of a row it measured (eval.json's ``train_seed``)."""
+
+    def __init__(self, seed: int):
+        self.seed = int(seed)
+
+    def on_save_checkpoint(self, trainer: L.Trainer, pl_module: L.LightningModule, checkpoint: dict) -> None:
+        checkpoint[TRAIN_SEED_KEY] = self.seed
 
 
 def drop_unnamed_selector(config, args: list) -> None:

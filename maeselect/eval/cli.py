@@ -12,6 +12,9 @@ to ``OUT/eval.json``, as the paper reports the best of its last three checkpoint
 
 Seeds are ``--seed .. --seed + episodes - 1`` (default from 100000), the same for every method.
 A rerun with the same arguments resumes from the episodes already in ``OUT``.
+
+eval.json records the checkpoint's training seed as ``train_seed`` (the run's ``seed_everything``,
+see :func:`training_seed`; null when unknown), so ``cli.py table`` can pool a row's trainings.
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ from maeselect.eval import report as report_lib
 from maeselect.eval.rollout import DEFAULT_SEED, REPORT_FILE, VIDEO_SIZE, EvalError, evaluate
 
 EPOCH_RE = re.compile(r"epoch=(\d+)")
+TRAIN_SEED_KEY = "seed_everything"
+"""The checkpoint entry maeselect.train.RecordTrainSeed writes (not imported: that pulls in Lightning)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -107,6 +112,33 @@ def checkpoint_epoch(path: Path) -> tuple[int, int]:
     return int(ckpt["epoch"]), int(ckpt.get("global_step", -1))
 
 
+def training_seed(ckpt_path: str | Path) -> int | None:
+    """The training seed (``seed_everything``) of the run that wrote a policy checkpoint, or None.
+
+    Read from the checkpoint (``cli.py fit`` writes it there) or, for checkpoints older than that,
+    from the ``config.yaml`` Lightning's CLI saved in the run's log folder (the checkpoint's folder or
+    the one above it, ``<log dir>/checkpoints/*.ckpt``).
+    """
+    import torch
+    import yaml
+
+    path = Path(ckpt_path)
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False, mmap=True)
+    except Exception as e:  # noqa: BLE001
+        raise EvalError(f"cannot read checkpoint {path}: {e}") from e
+    seed = ckpt.get(TRAIN_SEED_KEY) if isinstance(ckpt, dict) else None
+    if seed is None:
+        for config in (path.parent / "config.yaml", path.parent.parent / "config.yaml"):
+            if config.is_file():
+                try:
+                    seed = (yaml.safe_load(config.read_text()) or {}).get(TRAIN_SEED_KEY)
+                except (OSError, yaml.YAMLError):
+                    seed = None
+                break
+    return int(seed) if isinstance(seed, int) and not isinstance(seed, bool) else None
+
+
 def last_checkpoints(ckpt_dir: str | Path, n: int) -> list[Path]:
     """The last ``n`` checkpoints by epoch in ``ckpt_dir`` (oldest first); last.ckpt only when distinct.
 
@@ -154,6 +186,15 @@ def _evaluate_one(args, ckpt: Path | None, out: Path) -> dict:
     policy = _make_policy(args, ckpt)
     if args.task is None and getattr(policy, "task", None) is None:
         raise EvalError(f"checkpoint {ckpt} names no task; pass --task (one of the registered tasks)")
+    result = _run(args, policy, ckpt, out)
+    if result.get("complete", True):
+        # The expert is no training: null, as for a checkpoint whose seed is unknown.
+        result["train_seed"] = None if ckpt is None else training_seed(ckpt)
+        report_lib.write_json(out / REPORT_FILE, result)
+    return result
+
+
+def _run(args, policy, ckpt: Path | None, out: Path) -> dict:
     return evaluate(
         policy,
         args.task or policy.task,

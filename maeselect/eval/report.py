@@ -187,8 +187,9 @@ def summary_lines(report: dict) -> list[str]:
     stages = ", ".join(f"{k} {100 * v:.0f}%" for k, v in report["stage_fractions"].items())
     views = ", ".join(f"{k} {v}" for k, v in report["view_counts"]["overall"].items())
     t = report["timing"]
+    seed = f"  training seed {report['train_seed']}" if report.get("train_seed") is not None else ""
     return [
-        f"task {report['task']}  method {report['method']}  views {report['views']}",
+        f"task {report['task']}  method {report['method']}  views {report['views']}{seed}",
         f"success {report['successes']}/{report['n_episodes']} = {format_rate(report)}",
         f"stages reached: {stages}",
         f"views given to the policy (chunks): {views}; renders/step {report['renders_per_step']:.3f}",

@@ -107,7 +107,9 @@ def test_table_has_the_shape_of_table_1(tmp_path, capsys):
     assert lines[4] == "| MAE-Select (fixed view) | 40% [28, 54] | – | – | – |"
     # MAE-Select spans its task's columns: one result, best of the task in bold.
     assert lines[5] == "| MAE-Select | **52% [39, 65]** |  |  | **88% [76, 94]** |"
-    assert "50 episodes per cell" in text
+    assert "50 episodes per training" in text
+    # Hand-written reports without train_seed: each is one training of unknown seed, and it says so.
+    assert "7 report(s) record no training seed" in text
     assert format_rate({"success_rate": 0.52, "ci95": wilson_interval(26, 50)}) == "52% [39, 65]"
 
 
@@ -115,7 +117,9 @@ def test_table_refuses_conflicts_and_junk(tmp_path, capsys):
     write_report(tmp_path / "a", "insertion", "resnet/diffusion/top", ["top"], "fixed", 1, 2, ["top"])
     write_report(tmp_path / "b", "insertion", "resnet/diffusion/top", ["top"], "fixed", 2, 2, ["top"])
     assert table.main([str(tmp_path / "a"), str(tmp_path / "b")]) == 2
-    assert "two results for Diffusion Policy / insertion / top" in capsys.readouterr().err
+    assert "two results for Diffusion Policy / insertion / top, neither records its training seed" in (
+        capsys.readouterr().err
+    )
     (tmp_path / "junk.json").write_text("{}")
     assert table.main([str(tmp_path / "junk.json")]) == 2
     assert "not an eval.json" in capsys.readouterr().err
