@@ -31,7 +31,7 @@ import torch
 from torch.optim.lr_scheduler import LambdaLR
 
 from maeselect.checkpoints import CHECKPOINT_KEY, MVMAE_CLASS_PATH, mvmae_from_config
-from maeselect.models.mvmae import MVMAE
+from maeselect.models.mvmae import CONSISTENCY_TARGETS, MVMAE
 from maeselect.normalize import MODES, Normalizer
 
 IMAGE_KEY = "val/reconstruction"
@@ -61,6 +61,9 @@ class MAEPretrainModule(pl.LightningModule):
             contexts of one frame seen from each single camera, so that the decoder learns to make
             C_t the same whichever camera was seen, as the paper assumes it does. 0 (the default, the
             paper) leaves the term out and costs nothing.
+        consistency_target: ``"seen"`` (the estimate of each unseen view pulled toward that view's
+            tokens when it is seen, detached) or ``"both"`` (the two contexts pulled together, every
+            token; it let C_t ignore the image at weight 0.1): see :meth:`MVMAE.cross_view_distance`.
         consistency_samples: how many samples of each training batch the term is computed on (its
             V extra context passes cost about twice a masked pass each); None: the whole batch.
         image_size, frame_size, chunk_size, task: linked from the data module by ``maeselect.train``
@@ -81,6 +84,7 @@ class MAEPretrainModule(pl.LightningModule):
         image_log_every_n_epochs: int = 5,
         image_log_samples: int = 4,
         consistency_weight: float = 0.0,
+        consistency_target: str = "seen",
         consistency_samples: int | None = None,
         image_size: int | None = None,
         frame_size: int | None = None,
@@ -114,6 +118,11 @@ class MAEPretrainModule(pl.LightningModule):
             raise ValueError(
                 "MAEPretrainModule needs consistency_weight >= 0 and consistency_samples >= 1 (or null "
                 f"for the whole batch); got {consistency_weight}, {consistency_samples}"
+            )
+        if consistency_target not in CONSISTENCY_TARGETS:
+            raise ValueError(
+                f"MAEPretrainModule consistency_target {consistency_target!r} is not one of "
+                f"{CONSISTENCY_TARGETS}"
             )
         self.save_hyperparameters(ignore=["mae"])
         # Saved as the nested class_path dict the CLI writes (not the module), so both the CLI's and a
@@ -203,7 +212,7 @@ class MAEPretrainModule(pl.LightningModule):
         weight = self.hparams.get("consistency_weight", 0.0)
         if weight > 0:
             k = self.hparams.get("consistency_samples") or images.shape[0]
-            distance = self.mae.cross_view_distance(images[:k], qpos[:k])
+            distance = self.mae.cross_view_distance(images[:k], qpos[:k], self.hparams.consistency_target)
             loss = loss + weight * distance
             self.log("train/mae_loss", out.loss, on_step=True, on_epoch=True, batch_size=images.shape[0])
             self.log(
@@ -221,7 +230,7 @@ class MAEPretrainModule(pl.LightningModule):
         # val/loss stays Eq. 1 alone, so runs with and without the consistency term compare on it.
         self.log("val/loss", out.loss, on_epoch=True, prog_bar=True, batch_size=images.shape[0])
         if self.hparams.get("consistency_weight", 0.0) > 0:
-            distance = self.mae.cross_view_distance(images, qpos)
+            distance = self.mae.cross_view_distance(images, qpos, self.hparams.consistency_target)
             self.log("val/cross_view", distance, on_epoch=True, batch_size=images.shape[0])
         if batch_idx == 0:
             k = self.hparams.image_log_samples

@@ -66,6 +66,8 @@ TARGETS = ("pixels", "pixels_norm", "features")
 LOSS_ON = ("masked", "all")
 READOUTS = ("all", "view_mean")
 """Choices of ``context_readout`` (module docstring)."""
+CONSISTENCY_TARGETS = ("seen", "both")
+"""Choices of :meth:`MVMAE.cross_view_distance`'s ``target``."""
 
 
 def relative_distance(a: torch.Tensor, b: torch.Tensor, eps: float = 1e-8) -> torch.Tensor:
@@ -429,33 +431,50 @@ class MVMAE(nn.Module):
             return hidden.view(hidden.shape[0], self.num_views, self.num_patches, -1).mean(dim=1)
         return hidden
 
-    def cross_view_distance(self, images: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor:
-        """Mean relative distance between the contexts of one frame seen from each single camera.
+    def cross_view_distance(
+        self, images: torch.Tensor, qpos: torch.Tensor, target: str = "seen"
+    ) -> torch.Tensor:
+        """How far the contexts of one frame seen from each single camera are apart (a scalar).
 
-        images (B, V, 3, H, W) float [0, 1] (all views of the same instants), qpos (B, S) normalised
-        -> scalar: the mean over samples and over view pairs (a, b), a < b, of
-        :func:`relative_distance` between ``context(images[:, a])`` and ``context(images[:, b])``,
-        every token (readout ``"all"``). The paper assumes the decoder makes C_t nearly the same
-        whichever camera was seen; pulling this down in pretraining is *beyond the paper* (issue 45).
-        A relative distance and not a squared error, so that the term cannot be lowered by shrinking
-        the decoder's states (its final LayerNorm's gain) instead of aligning them. 0 when V = 1.
+        images (B, V, 3, H, W) float [0, 1] (all views of the same instants), qpos (B, S) normalised.
+        ``context(images[:, u])`` is computed for every camera u, and :func:`relative_distance`
+        averaged over samples and over:
+
+        - ``target="seen"``: every pair of cameras u != v, between the tokens of view v's block
+          estimated from camera u and those of the same block when v itself is seen, the latter
+          detached. It pulls the decoder's estimate of an unseen view toward what seeing that view
+          gives, and never pulls a seen view's own tokens toward an estimate.
+        - ``target="both"``: every pair u < v, between the two contexts, every token, no detaching.
+          It can be lowered by making C_t ignore the image (measured in issue 45: with weight 0.1 the
+          contexts' distance to another episode's image fell to 0.0005 in one epoch).
+
+        The paper assumes the decoder makes C_t nearly the same whichever camera was seen; pulling this
+        down in pretraining is *beyond the paper* (issue 45). A relative distance and not a squared
+        error, so that it cannot be lowered by shrinking the decoder's states (its final LayerNorm's
+        gain). 0 when V = 1.
         """
+        if target not in CONSISTENCY_TARGETS:
+            raise ValueError(f"MVMAE cross-view target {target!r} is not one of {CONSISTENCY_TARGETS}")
         self._check_images(images, "images")
         if images.shape[1] != self.num_views:
             raise ValueError(f"MVMAE images hold {images.shape[1]} views; the model has {self.num_views}")
-        b = images.shape[0]
-        if self.num_views == 1:
+        b, v, n = images.shape[0], self.num_views, self.num_patches
+        if v == 1:
             return images.new_zeros(())
-        ids = torch.arange(self.num_views, device=images.device)
+        ids = torch.arange(v, device=images.device)
         contexts = [
-            self.context(images[:, v : v + 1], ids[v].expand(b, 1), qpos, readout="all")
-            for v in range(self.num_views)
+            self.context(images[:, u : u + 1], ids[u].expand(b, 1), qpos, readout="all") for u in range(v)
         ]
-        pairs = [
-            relative_distance(contexts[a], contexts[c])
-            for a in range(self.num_views)
-            for c in range(a + 1, self.num_views)
-        ]
+        if target == "both":
+            pairs = [relative_distance(contexts[a], contexts[c]) for a in range(v) for c in range(a + 1, v)]
+        else:
+            blocks = [c.view(b, v, n, -1) for c in contexts]  # blocks[u][:, w]: view w's tokens, u seen
+            pairs = [
+                relative_distance(blocks[u][:, w], blocks[w][:, w].detach())
+                for u in range(v)
+                for w in range(v)
+                if u != w
+            ]
         return torch.stack(pairs).mean()
 
     def encode(self, views: torch.Tensor, view_ids: torch.Tensor) -> torch.Tensor:

@@ -76,9 +76,16 @@ def test_cross_view_distance_is_the_contexts_distance_and_training_on_it_lowers_
     model = tiny()
     x, q = frames(model, b=8)
     ids = torch.zeros(8, 1, dtype=torch.long)
-    expected = relative_distance(model.context(x[:, :1], ids, q), model.context(x[:, 1:], ids + 1, q)).mean()
+    n = model.num_patches
+    top, left = model.context(x[:, :1], ids, q), model.context(x[:, 1:], ids + 1, q)
+    both = relative_distance(top, left).mean()
+    # "seen": each block estimated from the other camera against the block when its camera is seen.
+    seen = (
+        relative_distance(top[:, n:], left[:, n:]) + relative_distance(left[:, :n], top[:, :n])
+    ).mean() / 2
+    assert torch.allclose(model.cross_view_distance(x, q, target="both"), both)
     start = model.cross_view_distance(x, q)
-    assert torch.allclose(start, expected) and start > 0
+    assert torch.allclose(start, seen) and start > 0
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
     for _ in range(30):
         loss = model.cross_view_distance(x, q)
@@ -89,6 +96,31 @@ def test_cross_view_distance_is_the_contexts_distance_and_training_on_it_lowers_
     one = tiny(num_views=1)
     y, r = frames(one)
     assert one.cross_view_distance(y, r) == 0
+    with pytest.raises(ValueError, match=r"target 'mean' is not one of \('seen', 'both'\)"):
+        model.cross_view_distance(x, q, target="mean")
+
+
+def test_seen_target_detaches_the_seen_views_tokens():
+    """The gradient is that of the estimates alone: the seen blocks enter as constants."""
+    model = tiny()
+    x, q = frames(model)
+    n, ids = model.num_patches, torch.zeros(4, 1, dtype=torch.long)
+
+    def grad_of(loss_fn) -> torch.Tensor:
+        xx = x.clone().requires_grad_(True)
+        loss_fn(xx).backward()
+        return xx.grad
+
+    def manual(xx: torch.Tensor, detach: bool) -> torch.Tensor:
+        top, left = model.context(xx[:, :1], ids, q), model.context(xx[:, 1:], ids + 1, q)
+        d = (lambda t: t.detach()) if detach else (lambda t: t)
+        return (
+            relative_distance(top[:, n:], d(left[:, n:])) + relative_distance(left[:, :n], d(top[:, :n]))
+        ).mean() / 2
+
+    got = grad_of(lambda xx: model.cross_view_distance(xx, q, target="seen"))
+    assert torch.allclose(got, grad_of(lambda xx: manual(xx, True)), atol=1e-7)
+    assert not torch.allclose(got, grad_of(lambda xx: manual(xx, False)), atol=1e-7)
 
 
 def write_random_episodes(folder: Path, episodes: int = 3, length: int = 10, size: int = 32) -> Path:
@@ -117,8 +149,8 @@ def test_consistency_term_in_a_lightning_fit(tmp_path, weight):
         tiny(), cameras=CAMERAS, image_log_every_n_epochs=0, consistency_weight=weight, consistency_samples=2
     )
     trainer = pl.Trainer(
-        max_epochs=1, limit_train_batches=3, limit_val_batches=1, accelerator="cpu", default_root_dir=tmp_path,
-        enable_progress_bar=False, logger=False, enable_checkpointing=False,
+        max_epochs=1, limit_train_batches=3, limit_val_batches=1, accelerator="cpu",
+        default_root_dir=tmp_path, enable_progress_bar=False, logger=False, enable_checkpointing=False,
     )  # fmt: skip
     trainer.fit(module, datamodule=dm)
     m = trainer.callback_metrics
@@ -138,3 +170,5 @@ def test_consistency_options_are_checked():
         MAEPretrainModule(tiny(), consistency_weight=-1.0)
     with pytest.raises(ValueError, match="consistency_samples >= 1"):
         MAEPretrainModule(tiny(), consistency_samples=0)
+    with pytest.raises(ValueError, match=r"consistency_target 'all' is not one of \('seen', 'both'\)"):
+        MAEPretrainModule(tiny(), consistency_target="all")
