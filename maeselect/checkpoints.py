@@ -4,25 +4,31 @@ Two kinds of checkpoint leave a run, both ordinary Lightning files with one entr
 
 - an MV-MAE pretraining checkpoint (:class:`maeselect.pretrain.MAEPretrainModule`) carries
   ``ckpt[CHECKPOINT_KEY] = {"config": MVMAE kwargs, "cameras": [...], "task": ...}`` and the
-  weights as ``state_dict["mae.*"]``; :func:`load_mvmae` rebuilds the MV-MAE from it;
-- a policy checkpoint (:class:`maeselect.policy_module.PolicyModule`) is read by
-  :class:`maeselect.policy.CheckpointPolicy`; both raise :class:`CheckpointError` when a file
-  cannot serve.
+  weights as ``state_dict["mae.*"]``; :func:`read_mvmae_checkpoint` reads and checks it, and
+  :func:`maeselect.models.pretrained.load_mvmae` rebuilds the MV-MAE from what it returns;
+- a policy checkpoint (:class:`maeselect.policy_module.PolicyModule`) carries
+  ``ckpt[POLICY_KEY] = {"spec", "train_seeds", "mvmae_config", "mae_cameras"}``
+  (:func:`policy_record`); :func:`check_policy_checkpoint` refuses one that cannot serve the
+  module it is loaded into, and :class:`maeselect.policy.CheckpointPolicy` reads it.
 
-This module sits below the models and the LightningModules (it imports only torch and the MV-MAE),
-so the method side can load a pretrained MV-MAE without importing the pretraining LightningModule.
+Every refusal is a :class:`CheckpointError` naming the file and what does not fit.
+
+This module sits on the lowest floor (it imports only torch): the models, the LightningModules and
+the inference policy all read checkpoints through it, so it may import none of them.
 """
 
 from __future__ import annotations
 
+import json
+import warnings
 from pathlib import Path
 
 import torch
 
-from maeselect.models.mvmae import MVMAE
-
 CHECKPOINT_KEY = "mvmae"
 """Top-level entry of a pretraining checkpoint: ``{"config": {...}, "cameras": [...], "task": ...}``."""
+POLICY_KEY = "maeselect"
+"""Top-level entry of a policy checkpoint: ``{"spec", "train_seeds", "mvmae_config", "mae_cameras"}``."""
 MVMAE_CLASS_PATH = "maeselect.models.mvmae.MVMAE"
 
 
@@ -30,24 +36,25 @@ class CheckpointError(ValueError):
     """A checkpoint that cannot serve (wrong kind, unreadable, missing statistics, other task)."""
 
 
-def mvmae_from_config(config: dict) -> MVMAE:
-    """An untrained MVMAE from its constructor arguments, bare or as ``{"class_path", "init_args"}``."""
+# -- MV-MAE pretraining checkpoints -------------------------------------------------------------------
+def mvmae_options(config: dict) -> dict:
+    """MVMAE constructor arguments from a config, bare or as ``{"class_path", "init_args"}``."""
     if "init_args" in config or "class_path" in config:
         if config.get("class_path", MVMAE_CLASS_PATH) not in (MVMAE_CLASS_PATH, "MVMAE"):
             raise ValueError(f"expected class_path {MVMAE_CLASS_PATH}; got {config.get('class_path')!r}")
         config = config.get("init_args", {})
-    return MVMAE(**config)
+    return dict(config)
 
 
-def load_mvmae(
-    ckpt_path: str | Path, map_location: str | torch.device = "cpu", with_cameras: bool = False
-) -> MVMAE | tuple[MVMAE, list[str]]:
-    """Rebuild the pretrained MV-MAE from a pretraining checkpoint (no dataset needed).
+def read_mvmae_checkpoint(
+    ckpt_path: str | Path, map_location: str | torch.device = "cpu"
+) -> tuple[dict, dict[str, torch.Tensor], list[str] | None]:
+    """``(MVMAE options, MV-MAE state dict, camera names or None)`` of a pretraining checkpoint.
 
-    With ``with_cameras`` returns ``(mvmae, cameras)``, the camera names in the order of the MV-MAE's
-    view ids. Raises ``FileNotFoundError`` when the file is missing and :class:`CheckpointError` when
-    it is not a pretraining checkpoint (unreadable, no ``mvmae`` entry or no ``mae.*`` weights) or has
-    no camera names.
+    The state dict's keys are the MV-MAE's own (``mae.`` stripped); the cameras, when recorded, are in
+    the order of the MV-MAE's view ids. Raises ``FileNotFoundError`` when the file is missing and
+    :class:`CheckpointError` when it is not a pretraining checkpoint (unreadable, no ``mvmae`` entry
+    or no ``mae.*`` weights).
     """
     path = Path(ckpt_path)
     if not path.is_file():
@@ -69,23 +76,149 @@ def load_mvmae(
         raise CheckpointError(
             f"{path} has an {CHECKPOINT_KEY!r} entry but no 'mae.*' weights in its state_dict"
         )
-    model = mvmae_from_config(ckpt[CHECKPOINT_KEY]["config"])
-    model.load_state_dict(state)
-    if not with_cameras:
-        return model
     cameras = ckpt[CHECKPOINT_KEY].get("cameras")
-    if not cameras:
+    return mvmae_options(ckpt[CHECKPOINT_KEY]["config"]), state, list(cameras) if cameras else None
+
+
+def mvmae_from_config(config: dict):
+    """Deprecated here: :func:`maeselect.models.pretrained.mvmae_from_config`.
+
+    Kept until ``maeselect/pretrain.py`` imports it from there (tests/test_layering.py lists this
+    upward arrow as pending and fails once it is gone, so the shim is then deleted).
+    """
+    from maeselect.models.pretrained import mvmae_from_config as build
+
+    return build(config)
+
+
+def load_mvmae(ckpt_path: str | Path, map_location: str | torch.device = "cpu", with_cameras: bool = False):
+    """Deprecated here: :func:`maeselect.models.pretrained.load_mvmae` (see :func:`mvmae_from_config`)."""
+    from maeselect.models.pretrained import load_mvmae as load
+
+    return load(ckpt_path, map_location=map_location, with_cameras=with_cameras)
+
+
+# -- policy checkpoints ----------------------------------------------------------------------------
+# A policy module is read by its attributes (``hparams``, ``cameras``, ``views``, ``decoder``,
+# ``selector``, ``observation``), not imported: this module sits below it.
+
+
+def policy_spec(module) -> dict:
+    """What a checkpoint of the policy ``module`` is a policy *for*: task, cameras, views, method (the
+    decoder's and selector's class names), sizes. Saved in every checkpoint; loading one into a
+    module with another spec is refused (:func:`check_policy_checkpoint`)."""
+    hp = module.hparams
+    return {
+        "task": hp.task,
+        "cameras": list(module.cameras),
+        "views": list(module.views) if module.views is not None else None,
+        "observation": hp.observation,
+        "phi_per_view": bool(hp.phi_per_view),
+        "decoder": type(module.decoder).__name__,
+        "selector": type(module.selector).__name__ if module.selector is not None else None,
+        "chunk_size": int(hp.chunk_size),
+        "image_size": int(hp.image_size),
+        "state_dim": int(hp.state_dim),
+        "action_dim": int(hp.action_dim),
+    }
+
+
+def policy_record(module, train_seeds: list[int] | None) -> dict:
+    """What a checkpoint of the policy ``module`` carries beside its weights (``ckpt[POLICY_KEY]``):
+    its spec, the demonstrations' seeds (evaluation refuses to test on them) and, with an MV-MAE, its
+    architecture and camera order (its weights are in the state dict, so the pretraining file is not
+    needed to rebuild the policy)."""
+    record: dict = {"train_seeds": train_seeds, "spec": policy_spec(module)}
+    mae = getattr(module.observation, "mae", None)
+    if mae is not None:
+        record["mvmae_config"] = dict(mae.config)
+        record["mae_cameras"] = list(module.observation.mae_cameras)
+    return record
+
+
+def check_policy_checkpoint(checkpoint: dict, module, where: str) -> None:
+    """Refuse a policy checkpoint that cannot serve ``module``: saved by a module of another spec,
+    without normalisation statistics, or with another MV-MAE camera order (:func:`check_camera_order`).
+
+    Refused before the weights load: Lightning's strict load would report only tensor names and
+    shapes, and a checkpoint of another task or camera set may even load silently. ``where`` names
+    the file in errors.
+    """
+    saved = checkpoint.get(POLICY_KEY, {}).get("spec")
+    if saved:
+        spec = policy_spec(module)
+        diff = [k for k in saved if k in spec and saved[k] != spec[k]]
+        if diff:
+            lines = "; ".join(f"{k}: checkpoint {saved[k]!r}, this run {spec[k]!r}" for k in diff)
+            raise CheckpointError(
+                f"{where} is a policy of another configuration ({lines}); resume a run with the config "
+                "it was trained with, or start a new run (model.init_args.* / data.init_args.*)"
+            )
+    obs = module.observation
+    if getattr(obs, "mae_ids", None) is not None:
+        mae_ckpt = module.hparams.mae_ckpt
+        check_camera_order(checkpoint, obs.mae_ids, obs.mae_cameras, module.cameras, mae_ckpt, where)
+    fitted = checkpoint.get("state_dict", {}).get("normalizer.fitted")
+    if fitted is not None and not bool(fitted):
         raise CheckpointError(
-            f"{path} does not record the camera names of its views (trained without cameras)"
+            f"{where} carries no normalisation statistics (normalizer.fitted is false): it was saved "
+            "before the data module's stats were loaded and can neither act nor resume"
         )
-    return model, list(cameras)
+
+
+def demo_seeds(data_dir: str | Path | None) -> list[int] | None:
+    """Seeds of the simulated demonstrations in ``data_dir`` (from its meta.json), if known: a policy
+    checkpoint records them (:func:`policy_record`)."""
+    meta = Path(data_dir) / "meta.json" if data_dir else None
+    if meta is None or not meta.is_file():
+        return None
+    seeds = json.loads(meta.read_text()).get("seeds")
+    return [int(s) for s in seeds] if seeds is not None else None
+
+
+def check_camera_order(
+    checkpoint: dict,
+    mae_ids: torch.Tensor,
+    mae_cameras: list[str],
+    cameras: list[str],
+    mae_ckpt: str | None,
+    where: str,
+) -> None:
+    """Refuse a policy checkpoint whose MV-MAE camera order disagrees with this module's MV-MAE.
+
+    ``mae_ids`` (V,) maps this module's ``cameras`` onto the views of its MV-MAE (order
+    ``mae_cameras``), built from ``mae_ckpt``. Without a pretraining file (``mae_ckpt`` None, as a
+    policy is rebuilt from its checkpoint) the checkpoint's saved order is the truth and loads with
+    the weights; a checkpoint that records none (an older one) gets this module's order, with a
+    warning.
+    """
+    state = checkpoint.get("state_dict", {})
+    saved = state.get("observation.mae_ids")
+    if saved is None:
+        # Saved before the mapping was persisted: the order it trained with is unknown.
+        warnings.warn(
+            f"{where} does not record its MV-MAE camera order (saved by an older maeselect); "
+            f"assuming this run's order {mae_cameras}",
+            stacklevel=3,
+        )
+        state["observation.mae_ids"] = mae_ids.clone()
+        return
+    if mae_ckpt is not None and not torch.equal(saved.cpu(), mae_ids.cpu()):
+        theirs = checkpoint.get(POLICY_KEY, {}).get("mae_cameras")
+        raise CheckpointError(
+            f"{where} maps the cameras {cameras} onto MV-MAE views {saved.tolist()}"
+            + (f" (MV-MAE order {theirs})" if theirs else "")
+            + f", but the MV-MAE of model.init_args.mae_ckpt={mae_ckpt} has the order "
+            f"{mae_cameras} (views {mae_ids.tolist()}): its view embeddings would "
+            "be read for the wrong cameras; use the MV-MAE the policy was trained with"
+        )
 
 
 def rebuild_options(ckpt: dict) -> dict:
     """Policy-module options that rebuild a policy checkpoint's MV-MAE from the architecture the
     checkpoint records (``ckpt["maeselect"]["mvmae_config"]``; its weights are in the state dict),
     so that the pretraining file need not exist on this machine; ``{}`` when it records none."""
-    config = ckpt.get("maeselect", {}).get("mvmae_config")
+    config = ckpt.get(POLICY_KEY, {}).get("mvmae_config")
     if config is None:
         return {}
     return {"mae_ckpt": None, "mvmae": without_dims(config)}

@@ -58,7 +58,6 @@ every checkpoint; an EMA copy of the weights is kept for evaluation (Diffusion P
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Callable
 
 import lightning as L
@@ -66,45 +65,35 @@ import torch
 from torch import nn
 from torchmetrics import MeanMetric
 
-from maeselect.checkpoints import CheckpointError
+from maeselect.checkpoints import check_policy_checkpoint, demo_seeds, policy_record, policy_spec
 from maeselect.contract import ChunkBatch
+from maeselect.metrics import PolicyMetrics
 from maeselect.models.decoders.base import ActionDecoder
 from maeselect.models.decoders.per_view import PerViewDecoder
 from maeselect.models.ema import EMA
-from maeselect.models.objectives import Exploration, NextChunk, build_objective
+from maeselect.models.objectives import Exploration, NextChunk, build_objective, check_objective_fits
+from maeselect.models.objectives.base import anti_collapse
 from maeselect.models.observation import build_observation
-from maeselect.models.selector import ViewSelector, load_balance, usage_entropy
+from maeselect.models.routing import (
+    every_view,
+    fixed_views,
+    frame_keys,
+    mean_over_views,
+    one_view,
+    resolve_views,
+    seen_camera,
+    to_float,
+)
+from maeselect.models.selector import ViewSelector, average_gradients
 from maeselect.normalize import Normalizer
+from maeselect.stage import SelectorStage
+
+__all__ = ["PolicyModule", "seen_camera", "to_float"]  # the two helpers: imported from here by bench/
 
 DecoderFactory = Callable[[int, int, int, int], ActionDecoder]
 """(context_dim, state_dim, action_dim, chunk_size) -> action decoder."""
 SelectorFactory = Callable[[int, int, int, int], ViewSelector]
 """(context_dim, action_dim, chunk_size, num_views) -> viewpoint selector."""
-CHUNK_T_VIEWS = ("drawn", "all")
-
-
-def _demo_seeds(datamodule) -> list[int] | None:
-    """Seeds of the simulated demonstrations behind ``datamodule`` (from its meta.json), if known."""
-    import json
-    from pathlib import Path
-
-    data_dir = getattr(datamodule, "hparams", {}).get("data_dir")
-    meta = Path(data_dir) / "meta.json" if data_dir else None
-    if meta is None or not meta.is_file():
-        return None
-    seeds = json.loads(meta.read_text()).get("seeds")
-    return [int(s) for s in seeds] if seeds is not None else None
-
-
-def to_float(images: torch.Tensor) -> torch.Tensor:
-    """uint8 images (any shape) -> float in [0, 1] on their device (images travel as uint8)."""
-    return images.float().div_(255.0) if images.dtype == torch.uint8 else images
-
-
-def seen_camera(view_ids: torch.Tensor) -> torch.Tensor | None:
-    """The decoder's ``view`` for ``view_ids`` (B, n): each sample's camera (B,) when it sees one,
-    None when it sees several at once."""
-    return view_ids[:, 0] if view_ids.shape[1] == 1 else None
 
 
 class PolicyModule(L.LightningModule):
@@ -125,20 +114,14 @@ class PolicyModule(L.LightningModule):
         decoder_per_view: build the decoder once per camera and let each sample's camera choose
             which one acts (off by default: the paper shares one decoder); see
             :class:`~maeselect.models.decoders.per_view.PerViewDecoder`.
-        phi_per_view: one copy of the observation encoder (the pretrained MV-MAE, or the ResNet)
-            per camera, each trained by its own camera's samples (off by default: the paper shares
-            phi); see
-            :class:`~maeselect.models.per_view_observation.PerViewObservation`.
-        phi_views: the cameras whose samples' action losses train the observation encoder (phi, the
-            MV-MAE); a sample seen from another camera reaches its decoder through a detached context,
-            so it trains theta only. Null (the default, the paper): every camera. L_MAE is untouched.
-            A diagnostic: whether one phi serving every camera costs the camera it serves best.
+        phi_per_view: one copy of the observation encoder (the pretrained MV-MAE, or the ResNet) per
+            camera, each trained by its own camera's samples (off by default: the paper shares phi);
+            see :class:`~maeselect.models.per_view_observation.PerViewObservation`.
+        phi_views: the cameras whose samples' action losses train phi; another camera's samples reach
+            the decoder through a detached context (a diagnostic; null, the paper: every camera).
         chunk_t_views: which cameras' L_action(t) trains theta and phi with a selector: ``drawn``
-            (the default, Algorithm 1: the one view v_t drawn for the sample) or ``all`` (the mean
-            over every camera, so each camera learns chunk t from every sample; C_t for the selector
-            is still v_t's). Not the paper's; with ``phi_per_view`` and the counterfactual objective's
-            ``train_views: all`` it trains each camera's copy on every sample's chunk t, and in stage
-            two on every sample's chunk t+T too (stage one draws one camera for chunk t+T).
+            (Algorithm 1: the view v_t drawn for the sample) or ``all`` (the mean over every camera,
+            not the paper's; C_t for the selector is still v_t's). See docs/training-and-configs.md.
         objective: the selector objective, ``straight_through`` (the paper) or ``counterfactual``;
             objective_args: its options.
         selector: the viewpoint selector; null for the fixed-view baselines.
@@ -157,9 +140,8 @@ class PolicyModule(L.LightningModule):
         entropy_weight, balance_weight: anti-collapse terms on view usage (off by default); they
             train psi only.
         state_dropout: in training, the fraction of samples whose qpos is replaced by zeros (the
-            middle of its min-max range) for the observation and the decoder alike. Off by default
-            (the paper). With few demonstrations the policy can read where the arm is heading from
-            qpos alone and never learn to look; this takes that shortcut away for part of the batch.
+            middle of its min-max range) for the observation and the decoder alike (off: the paper);
+            it takes away the shortcut of reading the arm's course from qpos alone.
         lr, weight_decay, betas, warmup_steps: AdamW with linear warm-up then cosine decay.
         ema_power, ema_max: EMA schedule; ``use_ema: false`` disables it.
     """
@@ -212,37 +194,12 @@ class PolicyModule(L.LightningModule):
         self.save_hyperparameters()
         if not 0.0 <= state_dropout <= 1.0:
             raise ValueError(f"model.init_args.state_dropout must be in [0, 1]; got {state_dropout}")
-        if not cameras:
-            raise ValueError("model.init_args.cameras is empty: set data.cameras (linked into the model)")
-        self.cameras = list(cameras)
-        if selector is not None and views is not None:
-            raise ValueError(
-                "model.init_args.views must be null with a selector: MAE-Select chooses among all cameras"
-            )
-        if selector is None and views is None:
-            views = list(cameras)
-        if views is not None:
-            unknown = [v for v in views if v not in self.cameras]
-            if unknown:
-                raise ValueError(f"model.init_args.views {unknown} are not among data.cameras {self.cameras}")
-        self.views = views
-        if chunk_t_views not in CHUNK_T_VIEWS:
-            raise ValueError(
-                f"model.init_args.chunk_t_views must be one of {', '.join(CHUNK_T_VIEWS)}; "
-                f"got {chunk_t_views!r}"
-            )
-        if chunk_t_views != "drawn" and selector is None:
-            raise ValueError(
-                "model.init_args.chunk_t_views applies to a policy with a selector; a fixed-view baseline "
-                f"sees its views {views} on every sample: leave it at 'drawn'"
-            )
-        if phi_views is not None:
-            unknown = [v for v in phi_views if v not in self.cameras]
-            if unknown or not phi_views:
-                raise ValueError(
-                    f"model.init_args.phi_views {list(phi_views)} must name some of data.cameras "
-                    f"{self.cameras}"
-                )
+        self.cameras = list(cameras or [])
+        # The cameras each sample is seen from, checked against each other (model.init_args.* errors).
+        self.views = resolve_views(
+            self.cameras, views, selector is not None, phi_views, chunk_t_views,
+            {"decoder_per_view": decoder_per_view, "phi_per_view": phi_per_view},
+        )
         # Which cameras' action losses reach phi: (V,) bool. Rebuilt from phi_views on loading.
         self.register_buffer(
             "_phi_cameras",
@@ -250,14 +207,8 @@ class PolicyModule(L.LightningModule):
             persistent=False,
         )
         self.register_buffer(
-            "view_ids", torch.tensor([self.cameras.index(v) for v in (views or [])], dtype=torch.long)
+            "view_ids", torch.tensor([self.cameras.index(v) for v in (self.views or [])], dtype=torch.long)
         )
-        for option, on in (("decoder_per_view", decoder_per_view), ("phi_per_view", phi_per_view)):
-            if on and views is not None and len(views) != 1:
-                raise ValueError(
-                    f"model.init_args.{option} needs one camera a sample (MAE-Select, or one fixed "
-                    f"view); model.init_args.views is {views}"
-                )
         self.observation = build_observation(
             observation,
             self.cameras,
@@ -287,20 +238,8 @@ class PolicyModule(L.LightningModule):
             mode={"qpos": "minmax", "action": normalization}, dims={"qpos": state_dim, "action": action_dim}
         )
         self.objective = build_objective(objective, objective_args) if self.selector is not None else None
-        if self.objective is not None and self.objective.needs_images and self.observation.frozen:
-            raise ValueError(
-                "model.init_args.freeze_mae: true with the pixel-space straight-through estimator would "
-                "give the selector no gradient (no backward through a frozen MV-MAE): set "
-                "model.init_args.objective_args: {space: context}, or use objective: counterfactual"
-            )
-        if phi_views is not None and self.objective is not None and self.objective.needs_images:
-            if stage_two_at < 1.0:
-                # Its signal to psi runs through phi's forward on y . O; a detached context would cut it.
-                raise ValueError(
-                    "model.init_args.phi_views cannot be combined with the pixel-space straight-through "
-                    "estimator in stage two: set stage_two_at: 1.0, objective_args: {space: context}, or "
-                    "objective: counterfactual"
-                )
+        if self.objective is not None:
+            check_objective_fits(self.objective, self.observation.frozen, phi_views, stage_two_at)
         self.explore = Exploration(temperature, gumbel, epsilon)
         # torchmetrics means aggregate over batches and DDP ranks alike; one per camera a policy can see.
         self.val_l1 = nn.ModuleDict({"all": MeanMetric()})
@@ -310,7 +249,6 @@ class PolicyModule(L.LightningModule):
         if self.selector is not None:
             self.selector.requires_grad_(False)  # stage one: the selector is frozen
         self.ema = EMA(self.networks(), power=ema_power, max_decay=ema_max) if use_ema else None
-        self._view_counts = torch.zeros(len(self.cameras), dtype=torch.long)
 
     # -- parts ------------------------------------------------------------------------------------
     def networks(self) -> nn.ModuleList:
@@ -361,98 +299,24 @@ class PolicyModule(L.LightningModule):
             )
         if not bool(self.normalizer.fitted):
             self.normalizer.load_stats(dm.stats)
-        self._train_seeds = _demo_seeds(dm)
+        self._train_seeds = demo_seeds(getattr(dm, "hparams", {}).get("data_dir"))
 
     def on_save_checkpoint(self, checkpoint: dict) -> None:
-        # What a policy needs to be rebuilt anywhere: the MV-MAE's architecture (its weights are in
-        # the state dict, so the pretraining file is not needed) and the demonstrations' seeds
-        # (evaluation refuses to test on them).
-        extra: dict = {"train_seeds": getattr(self, "_train_seeds", None), "spec": self.spec()}
-        mae = getattr(self.observation, "mae", None)
-        if mae is not None:
-            extra["mvmae_config"] = dict(mae.config)
-            extra["mae_cameras"] = list(self.observation.mae_cameras)
-        checkpoint["maeselect"] = extra
+        # What a policy needs to be rebuilt anywhere, and what it is a policy for.
+        checkpoint["maeselect"] = policy_record(self, getattr(self, "_train_seeds", None))
 
     def spec(self) -> dict:
-        """What a checkpoint of this module is a policy *for*: task, cameras, views, method, sizes.
-
-        Saved in every checkpoint; loading one into a module with another spec is refused."""
-        hp = self.hparams
-        return {
-            "task": hp.task,
-            "cameras": list(self.cameras),
-            "views": list(self.views) if self.views is not None else None,
-            "observation": hp.observation,
-            "phi_per_view": bool(hp.phi_per_view),
-            "decoder": type(self.decoder).__name__,
-            "selector": type(self.selector).__name__ if self.selector is not None else None,
-            "chunk_size": int(hp.chunk_size),
-            "image_size": int(hp.image_size),
-            "state_dim": int(hp.state_dim),
-            "action_dim": int(hp.action_dim),
-        }
+        """What a checkpoint of this module is a policy *for* (:func:`~maeselect.checkpoints.policy_spec`)."""
+        return policy_spec(self)
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
         where = getattr(self._trainer, "ckpt_path", None) if self._trainer is not None else None
-        where = f"checkpoint {where}" if where else "the checkpoint"
-        saved = checkpoint.get("maeselect", {}).get("spec")
-        if saved:
-            # Refused here, before the weights load: Lightning's strict load would report only tensor
-            # names and shapes, and a checkpoint of another task or camera set may even load silently.
-            mine = self.spec()
-            diff = [k for k in saved if k in mine and saved[k] != mine[k]]
-            if diff:
-                lines = "; ".join(f"{k}: checkpoint {saved[k]!r}, this run {mine[k]!r}" for k in diff)
-                raise CheckpointError(
-                    f"{where} is a policy of another configuration ({lines}); resume a run with the config "
-                    "it was trained with, or start a new run (model.init_args.* / data.init_args.*)"
-                )
-        self._check_camera_order(checkpoint, where)
-        fitted = checkpoint.get("state_dict", {}).get("normalizer.fitted")
-        if fitted is not None and not bool(fitted):
-            raise CheckpointError(
-                f"{where} carries no normalisation statistics (normalizer.fitted is false): it was saved "
-                "before the data module's stats were loaded and can neither act nor resume"
-            )
+        check_policy_checkpoint(checkpoint, self, f"checkpoint {where}" if where else "the checkpoint")
         self._train_seeds = checkpoint.get("maeselect", {}).get("train_seeds")
 
-    def _check_camera_order(self, checkpoint: dict, where: str) -> None:
-        """Refuse a checkpoint whose MV-MAE camera order disagrees with this module's MV-MAE.
-
-        Without a pretraining file (``mae_ckpt: null``, as a policy is rebuilt from its checkpoint)
-        the checkpoint's saved order is the truth and is loaded with the weights.
-        """
-        mine = getattr(self.observation, "mae_ids", None)
-        if mine is None:
-            return
-        state = checkpoint.get("state_dict", {})
-        saved = state.get("observation.mae_ids")
-        if saved is None:
-            # Saved before the mapping was persisted: the order it trained with is unknown.
-            warnings.warn(
-                f"{where} does not record its MV-MAE camera order (saved by an older maeselect); "
-                f"assuming this run's order {self.observation.mae_cameras}",
-                stacklevel=2,
-            )
-            state["observation.mae_ids"] = mine.clone()
-            return
-        if self.hparams.mae_ckpt is not None and not torch.equal(saved.cpu(), mine.cpu()):
-            theirs = checkpoint.get("maeselect", {}).get("mae_cameras")
-            raise CheckpointError(
-                f"{where} maps the cameras {self.cameras} onto MV-MAE views {saved.tolist()}"
-                + (f" (MV-MAE order {theirs})" if theirs else "")
-                + f", but the MV-MAE of model.init_args.mae_ckpt={self.hparams.mae_ckpt} has the order "
-                f"{self.observation.mae_cameras} (views {mine.tolist()}): its view embeddings would "
-                "be read for the wrong cameras; use the MV-MAE the policy was trained with"
-            )
-
     def configure_callbacks(self):
-        if not self.selecting:
-            return []
-        from maeselect.stage import SelectorStage
-
-        return [SelectorStage(self.hparams.stage_two_at)]
+        # Attached here, so every trainer that fits a policy logs alike without a line in the configs.
+        return [PolicyMetrics()] + ([SelectorStage(self.hparams.stage_two_at)] if self.selecting else [])
 
     def configure_optimizers(self):
         params = [p for p in self.networks().parameters()]
@@ -478,26 +342,13 @@ class PolicyModule(L.LightningModule):
         # selector is frozen then (stage one). In stage two its gradients would stay per-rank: the
         # selectors drift apart and, through gradient clipping's global norm, so does everything else.
         # Averaging them here (before clipping) is idempotent, so harmless if DDP did track them.
-        if self.selector is None or self._trainer is None or self.trainer.world_size <= 1:
-            return
-        grads = [p.grad for p in self.selector.parameters() if p.grad is not None]
-        if grads:
-            flat = self.trainer.strategy.reduce(torch.cat([g.reshape(-1) for g in grads]), reduce_op="mean")
-            for g, avg in zip(grads, torch.split(flat, [g.numel() for g in grads]), strict=True):
-                g.copy_(avg.view_as(g))
+        if self.selector is not None and self._trainer is not None and self.trainer.world_size > 1:
+            reduce = self.trainer.strategy.reduce
+            average_gradients(self.selector, lambda flat: reduce(flat, reduce_op="mean"))
 
     def on_train_batch_end(self, outputs, batch, batch_idx) -> None:
         if self.ema is not None:
             self.ema.update(self.networks())
-
-    def on_train_epoch_start(self) -> None:
-        self._view_counts.zero_()
-
-    def on_train_epoch_end(self) -> None:
-        total = int(self._view_counts.sum())
-        if self.selecting and total:
-            for cam, n in zip(self.cameras, self._view_counts.tolist(), strict=True):
-                self.log(f"train/view_usage/{cam}", n / total, sync_dist=True)
 
     # -- Algorithm 1 ----------------------------------------------------------------------------------
     def _normalized(self, batch: ChunkBatch, prefix: str = ""):
@@ -512,59 +363,24 @@ class PolicyModule(L.LightningModule):
             qpos = qpos * ~hidden[:, None]
         return qpos, actions, batch[prefix + "is_pad"].bool(), hidden
 
-    def _phi_sees(self, context: torch.Tensor, view: torch.Tensor) -> torch.Tensor:
-        """``context`` (B, ...) with the samples whose camera ``view`` (B,) is not in ``phi_views``
-        detached, so their action loss trains the decoder but not phi."""
-        if self.hparams.phi_views is None:  # the paper: a Python test, no device sync per step
-            return context
-        keep = self._phi_cameras[view].view(-1, *[1] * (context.dim() - 1))
-        return torch.where(keep, context, context.detach())
+    def _phi_cameras_or_none(self) -> torch.Tensor | None:
+        """(V,) bool: the cameras whose action losses reach phi; None (no test per step) for all."""
+        return None if self.hparams.phi_views is None else self._phi_cameras
 
     def _frame_keys(self, batch: ChunkBatch, offset: int, hidden: torch.Tensor) -> torch.Tensor | None:
-        """(B,) ids of the frames at ``t + offset``, qpos hidden or not: the context cache's keys
-        (None without a cache)."""
+        """(B,) ids of the frames at ``t + offset``: the context cache's keys (None without a cache)."""
         if getattr(self.observation, "cache", None) is None:
             return None
-        t = batch["t"].long() + offset
-        return (batch["episode"].long() * 2**32 + t) * 2 + hidden.long()
-
-    def _one_view(
-        self, raw: torch.Tensor, view: torch.Tensor, qpos: torch.Tensor, keys: torch.Tensor | None
-    ) -> torch.Tensor:
-        """Each sample's context (B, N, D) from its camera ``view`` (B,) of ``raw`` (B, V, 3, H, W)
-        uint8, with qpos (B, S)."""
-        arange = torch.arange(raw.shape[0], device=raw.device)
-        seen = self.observation(to_float(raw[arange, view]).unsqueeze(1), view[:, None], qpos, keys=keys)
-        return self._phi_sees(seen, view)
-
-    def _every_view(self, raw: torch.Tensor, qpos: torch.Tensor, keys: torch.Tensor | None) -> torch.Tensor:
-        """Each camera's context (B, V, N, D) of ``raw`` (B, V, 3, H, W) uint8 with qpos (B, S), in one
-        encoder call: (B*V, 1, ...) camera-minor, back to (B, V, ...)."""
-        b, v = raw.shape[:2]
-        views = to_float(raw.reshape(b * v, 1, *raw.shape[2:]))
-        ids = torch.arange(v, device=raw.device).repeat(b)
-        keys_v = keys.repeat_interleave(v, 0) if keys is not None else None
-        out = self.observation(views, ids[:, None], qpos.repeat_interleave(v, 0), keys=keys_v)
-        out = self._phi_sees(out, ids)
-        return out.reshape(b, v, *out.shape[1:])
+        return frame_keys(batch["episode"], batch["t"].long() + offset, hidden)
 
     def _next_chunk(self, batch: ChunkBatch) -> NextChunk:
         """Chunk t+T for a selector objective, with the ways to see it (contexts cached when possible)."""
         qpos, actions, is_pad, hidden = self._normalized(batch, "next_")
         keys = self._frame_keys(batch, int(self.hparams.chunk_size), hidden)
-        raw = batch["next_images"]  # (B, V, 3, H, W) uint8
-
-        def encode(views: torch.Tensor, view: torch.Tensor) -> torch.Tensor:
-            return self.observation(views, view[:, None], qpos)
-
-        def context_of(view: torch.Tensor) -> torch.Tensor:
-            return self._one_view(raw, view, qpos, keys)
-
-        def contexts() -> torch.Tensor:
-            return self._every_view(raw, qpos, keys)
-
-        images = to_float(raw) if self.objective.needs_images else None
-        return NextChunk(qpos, actions, is_pad, images, encode, contexts, context_of)
+        return NextChunk.seen_by(
+            self.observation, batch["next_images"], qpos, actions, is_pad, keys,
+            self._phi_cameras_or_none(), with_images=self.objective.needs_images,
+        )
 
     def losses(self, batch: ChunkBatch) -> dict[str, torch.Tensor]:
         """All loss terms of one batch; ``total`` is L_total (Eq. 5) plus any selector-only terms."""
@@ -591,11 +407,11 @@ class PolicyModule(L.LightningModule):
             v_t = torch.randint(len(self.cameras), (b,), device=raw.device)
             if self.hparams.chunk_t_views == "all":
                 # L_action(t) from every camera (not the paper's); the selector still reads v_t's C_t.
-                every = self._every_view(raw, qpos, keys)
+                every = every_view(self.observation, raw, qpos, keys, self._phi_cameras_or_none())
                 context = every[arange, v_t]
-                out["action"], logs = self._mean_over_views(every, qpos, actions, is_pad)
+                out["action"], logs = mean_over_views(self.decoder, every, qpos, actions, is_pad)
             else:
-                context = self._one_view(raw, v_t, qpos, keys)
+                context = one_view(self.observation, raw, v_t, qpos, keys, self._phi_cameras_or_none())
                 out["action"], logs = self.decoder.loss(context, qpos, actions, is_pad, view=v_t)
             nxt = self._next_chunk(batch)
             choice = None
@@ -608,7 +424,8 @@ class PolicyModule(L.LightningModule):
                 out.update({f"selector/{k}": v for k, v in sel.logs.items()})
                 if sel.selector_loss is not None:
                     out["selector_loss"] = sel.selector_loss
-                out.update(self._anti_collapse(context, actions))
+                hp = self.hparams
+                out.update(anti_collapse(self.selector, self.explore, context, actions, hp, self.training))
             elif self.hparams.lambda1:
                 # Stage one: a uniformly drawn next view, the selector frozen and unused.
                 choice = torch.randint(len(self.cameras), (b,), device=raw.device)
@@ -635,85 +452,20 @@ class PolicyModule(L.LightningModule):
         return out
 
     def _fixed_view_loss(
-        self,
-        raw: torch.Tensor,
-        qpos: torch.Tensor,
-        actions: torch.Tensor,
-        is_pad: torch.Tensor,
-        keys: torch.Tensor | None,
+        self, raw: torch.Tensor, qpos: torch.Tensor, actions: torch.Tensor, is_pad: torch.Tensor, keys
     ) -> tuple[torch.Tensor, dict]:
-        """L_action of a fixed-view baseline on one chunk, and the decoder's logs.
+        """L_action of a fixed-view baseline on one chunk of ``raw`` (B, V, 3, H, W) uint8, and the logs."""
+        context, view = fixed_views(self.observation, raw, self.view_ids, qpos, keys)
+        return self.decoder.loss(context, qpos, actions, is_pad, view=view)
 
-        raw: (B, V, 3, H, W) uint8, every camera (the baseline's ``views`` are taken from it);
-        qpos (B, S), actions (B, T, A), is_pad (B, T) normalised; keys: (B,) context-cache ids or None.
-        """
-        ids = self.view_ids.expand(raw.shape[0], -1)
-        context = self.observation(to_float(raw[:, self.view_ids]), ids, qpos, keys=keys)
-        return self.decoder.loss(context, qpos, actions, is_pad, view=seen_camera(ids))
-
-    def _mean_over_views(
-        self, every: torch.Tensor, qpos: torch.Tensor, actions: torch.Tensor, is_pad: torch.Tensor
-    ) -> tuple[torch.Tensor, dict]:
-        """L_action of one chunk averaged over cameras, and the decoder's logs averaged likewise.
-
-        every: (B, V, N, D) each camera's context; qpos (B, S), actions (B, T, A), is_pad (B, T)
-        normalised.
-        """
-        b, v = every.shape[:2]
-        losses, logs = [], {}
-        for view in range(v):
-            seen = torch.full((b,), view, dtype=torch.long, device=every.device)
-            loss, one = self.decoder.loss(every[:, view], qpos, actions, is_pad, view=seen)
-            losses.append(loss)
-            for k, x in one.items():
-                logs[k] = logs.get(k, 0.0) + x / v
-        return torch.stack(losses).mean(), logs
-
-    def _anti_collapse(self, context: torch.Tensor, actions: torch.Tensor) -> dict[str, torch.Tensor]:
-        """The usage-entropy and load-balance terms, from a selector pass on a detached C_t (psi only)."""
-        hp = self.hparams
-        if not (hp.entropy_weight or hp.balance_weight):
-            return {}
-        _, probs, choice = self.explore.choose(self.selector(context.detach(), actions), self.training)
-        out = {}
-        if hp.entropy_weight:
-            out["usage_entropy"] = usage_entropy(probs)
-        if hp.balance_weight:
-            out["load_balance"] = load_balance(probs, choice)
-        return out
-
-    def training_step(self, batch: ChunkBatch, batch_idx: int) -> torch.Tensor:
+    def training_step(self, batch: ChunkBatch, batch_idx: int) -> dict:
         out = self.losses(batch)
-        if "choice" in out and int(self.stage) >= 2:
-            self._view_counts += torch.bincount(out["choice"].cpu(), minlength=len(self.cameras))
-        bs = batch["images"].shape[0]
-        for k, v in out.items():
-            if k != "choice":
-                self.log(
-                    f"train/{k}" if k != "total" else "train/loss", v, batch_size=bs, prog_bar=k == "total"
-                )
-        self.log("train/stage", self.stage.float(), batch_size=bs)
-        return out["total"]
+        # The terms travel to PolicyMetrics (detached by Lightning); "loss" is what it minimises.
+        return {"loss": out["total"], "terms": out}
 
-    def validation_step(self, batch: ChunkBatch, batch_idx: int) -> None:
-        bs = batch["images"].shape[0]
+    def validation_step(self, batch: ChunkBatch, batch_idx: int) -> dict[str, torch.Tensor]:
         with self.ema_weights():
-            out = self.losses(batch)
-            for k, v in out.items():
-                if k != "choice":
-                    self.log(f"val/{k}" if k != "total" else "val/loss", v, batch_size=bs, sync_dist=True)
-            if batch_idx < self.hparams.val_sample_batches:
-                # Loss does not predict success; the sampled chunk's error is a closer proxy. A policy
-                # that chooses its camera is measured on each camera it can be given.
-                keep = ~batch["is_pad"].bool()
-                for cam in self.cameras if self.selecting else [None]:
-                    view = None if cam is None else self.cameras.index(cam)
-                    err = (self.predict_chunk(batch, view=view) - batch["actions"].float()).abs()[keep]
-                    self.val_l1["all"].update(err)
-                    if cam is not None:
-                        self.val_l1[cam].update(err)
-                        self.log(f"val/action_l1/{cam}", self.val_l1[cam], batch_size=bs)
-                self.log("val/action_l1", self.val_l1["all"], batch_size=bs)
+            return self.losses(batch)  # logged by PolicyMetrics, with the sampled chunks' error
 
     # -- inference ------------------------------------------------------------------------------------
     def ema_weights(self):
@@ -723,26 +475,6 @@ class PolicyModule(L.LightningModule):
 
             return contextlib.nullcontext()
         return self.ema.average_parameters(self.networks())
-
-    @torch.no_grad()
-    def predict_chunk(
-        self, batch: ChunkBatch, generator: torch.Generator | None = None, view: int | None = None
-    ) -> torch.Tensor:
-        """Sample an action chunk (B, T, A) in physical units for chunk t of ``batch``.
-
-        Fixed-view methods see their views; MAE-Select sees camera ``view`` (index; default 0).
-        """
-        images = to_float(batch["images"])
-        b = images.shape[0]
-        ids = (
-            self.view_ids.expand(b, -1)
-            if not self.selecting
-            else torch.full((b, 1), view or 0, dtype=torch.long, device=images.device)
-        )
-        views = images[torch.arange(b, device=images.device)[:, None], ids]
-        qpos = self.normalizer.normalize("qpos", batch["qpos"].float())
-        actions, _ = self.act(views, ids, qpos, generator)
-        return actions
 
     @torch.no_grad()
     def act(

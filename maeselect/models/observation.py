@@ -22,36 +22,16 @@ import warnings
 import torch
 from torch import nn
 
-from maeselect.checkpoints import CHECKPOINT_KEY, load_mvmae
+from maeselect.checkpoints import read_mvmae_checkpoint
 from maeselect.models.encoders import ResNetEncoder
 from maeselect.models.mvmae import MVMAE
+from maeselect.models.observation_encoder import ObservationEncoder
+from maeselect.models.per_view_observation import PerViewObservation
 
-
-class ObservationEncoder(nn.Module):
-    """Base: ``forward(views, view_ids, qpos) -> (B, N, out_dim)``; ``mae_loss`` when it has one.
-
-    ``keys`` (B,) int64, optional: one id per sample of the frame the views come from (episode, time
-    and whether qpos was hidden), so that an encoder with a context cache can reuse what it computed
-    for that frame; every other encoder ignores it.
-    """
-
-    out_dim: int
-    frozen: bool = False
-    """True when the image encoder does not train: its contexts are computed without gradient, and
-    there is no backward through it (a ``mark_visible`` vector added afterwards still trains)."""
-
-    def forward(
-        self,
-        views: torch.Tensor,
-        view_ids: torch.Tensor,
-        qpos: torch.Tensor,
-        keys: torch.Tensor | None = None,
-    ) -> torch.Tensor:
-        raise NotImplementedError
-
-    def mae_loss(self, images: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor | None:
-        """L_MAE of Eq. 1 on all views ``images`` (B, V, 3, H, W); None for encoders without one."""
-        return None
+__all__ = [
+    "OBSERVATIONS", "MAEContext", "MAEEncoderFeatures", "ObservationEncoder", "ResNetObservation",
+    "build_observation",
+]
 
 
 def _build_mvmae(
@@ -62,9 +42,10 @@ def _build_mvmae(
     Returns the module and the camera order it was trained with (to map our views onto its ids).
     """
     if mae_ckpt is not None:
-        mae = load_mvmae(mae_ckpt)
-        meta = torch.load(mae_ckpt, map_location="cpu", weights_only=False).get(CHECKPOINT_KEY, {})
-        mae_cameras = meta.get("cameras") or list(cameras)
+        config, state, saved_cameras = read_mvmae_checkpoint(mae_ckpt)
+        mae = MVMAE(**config)
+        mae.load_state_dict(state)
+        mae_cameras = saved_cameras or list(cameras)
         missing = [c for c in cameras if c not in mae_cameras]
         if missing:
             raise ValueError(
@@ -284,8 +265,4 @@ def build_observation(
         return OBSERVATIONS[kind](
             cameras, image_size, state_dim, mae_ckpt=mae_ckpt, mvmae=mvmae, freeze=freeze_mae
         )
-    if not per_view:
-        return encoder
-    from maeselect.models.per_view_observation import PerViewObservation
-
-    return PerViewObservation(encoder, cameras)
+    return PerViewObservation(encoder, cameras) if per_view else encoder

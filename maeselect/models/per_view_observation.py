@@ -31,7 +31,7 @@ import copy
 import torch
 from torch import nn
 
-from maeselect.models.observation import ObservationEncoder
+from maeselect.models.observation_encoder import ObservationEncoder
 from maeselect.models.routing import camera_groups, in_batch_order
 
 

@@ -18,6 +18,7 @@ Shapes: ``B`` batch, ``N`` context tokens, ``D`` context width, ``T`` chunk size
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import torch
 import torch.nn.functional as F
@@ -209,3 +210,17 @@ def load_balance(probs: torch.Tensor, hard: torch.Tensor) -> torch.Tensor:
         hard = F.one_hot(hard.long(), v)
     f = hard.detach().to(probs.dtype).mean(dim=0)
     return v * (f * probs.mean(dim=0)).sum()
+
+
+def average_gradients(selector: nn.Module, reduce: Callable[[torch.Tensor], torch.Tensor]) -> None:
+    """Replace the gradients of ``selector``'s parameters by ``reduce`` of them (the mean over DDP ranks).
+
+    DDP synchronises only the parameters that require grad when it wraps the model, and the selector
+    is frozen then (stage one); in stage two its gradients would stay per-rank. One flat ``reduce``
+    call for all of them; idempotent, so harmless where DDP did track them.
+    """
+    grads = [p.grad for p in selector.parameters() if p.grad is not None]
+    if grads:
+        flat = reduce(torch.cat([g.reshape(-1) for g in grads]))
+        for g, avg in zip(grads, torch.split(flat, [g.numel() for g in grads]), strict=True):
+            g.copy_(avg.view_as(g))

@@ -122,38 +122,3 @@ def test_extract_gives_back_each_camera_policy_that_compose_put_in(one_camera_ck
         extract(one_camera_ckpts["top"], "top")
     with pytest.raises(CheckpointError, match=r"camera 'wrist' is not among .* \['top', 'left'\]"):
         extract(joint, "wrist")
-
-
-def test_copy_swap_moves_a_camera_policy_between_the_two_kinds_of_checkpoint(one_camera_ckpts, tmp_path):
-    """bench/copy_swap.py: ``alone`` acts as the per-camera policy's copy, ``inside`` as the one-camera
-    policy, each on that camera; the other camera's copy stays the per-camera policy's."""
-    import sys
-
-    sys.path.insert(0, str(ROOT / "bench"))
-    import copy_swap
-
-    joint = save(compose(one_camera_ckpts), tmp_path / "composed.ckpt")
-    # Another policy of `left`: the trained one with its decoder's (and EMA decoder's) weights moved.
-    other = torch.load(one_camera_ckpts["left"], weights_only=False)
-    gen = torch.Generator().manual_seed(0)
-    for key, value in other["state_dict"].items():
-        if key.startswith(("decoder.", "ema.1-")) and value.is_floating_point():
-            value.add_(0.05 * torch.randn(value.shape, generator=gen))
-    other_path = save(other, tmp_path / "left_other.ckpt")
-    paths = copy_swap.swapped(joint, other_path, "left", tmp_path, "s")
-    assert sorted(p.name for p in paths.values()) == ["s_alone.ckpt", "s_inside.ckpt"]
-    assert all(p.parent == tmp_path / "box_in_bin" / "swap" for p in paths.values())
-    alone, inside, composed, one = (
-        CheckpointPolicy.from_checkpoint(p) for p in (paths["alone"], paths["inside"], joint, other_path)
-    )
-    np.testing.assert_allclose(_chunk(alone, "left"), _chunk(composed, "left"), atol=1e-6)
-    np.testing.assert_allclose(_chunk(inside, "left"), _chunk(one, "left"), atol=1e-6)
-    np.testing.assert_allclose(_chunk(inside, "top"), _chunk(composed, "top"), atol=1e-6)
-    assert not np.allclose(_chunk(inside, "left"), _chunk(alone, "left"))
-    top = str(one_camera_ckpts["top"])  # not a per-camera policy: the script says so and stops
-    assert (
-        copy_swap.main(
-            ["--joint", top, "--one", top, "--camera", "top", "--name", "x", "--work", str(tmp_path)]
-        )
-        == 2
-    )

@@ -33,6 +33,28 @@ def build_objective(name: str, options: dict | None = None) -> ViewObjective:
     return cls(**(options or {}))
 
 
+def check_objective_fits(
+    objective: ViewObjective, frozen: bool, phi_views: list[str] | None, stage_two_at: float
+) -> None:
+    """Refuse the pixel-space estimator where its gradient to psi cannot flow: through a frozen MV-MAE
+    (``freeze_mae``), or through the detached contexts of ``phi_views`` in stage two."""
+    if not objective.needs_images:
+        return
+    if frozen:
+        raise ValueError(
+            "model.init_args.freeze_mae: true with the pixel-space straight-through estimator would "
+            "give the selector no gradient (no backward through a frozen MV-MAE): set "
+            "model.init_args.objective_args: {space: context}, or use objective: counterfactual"
+        )
+    if phi_views is not None and stage_two_at < 1.0:
+        # Its signal to psi runs through phi's forward on y . O; a detached context would cut it.
+        raise ValueError(
+            "model.init_args.phi_views cannot be combined with the pixel-space straight-through "
+            "estimator in stage two: set stage_two_at: 1.0, objective_args: {space: context}, or "
+            "objective: counterfactual"
+        )
+
+
 __all__ = [
     "OBJECTIVES",
     "Counterfactual",
@@ -42,4 +64,5 @@ __all__ = [
     "StraightThrough",
     "ViewObjective",
     "build_objective",
+    "check_objective_fits",
 ]

@@ -23,9 +23,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import torch
+from torch import nn
 
 from maeselect.models.decoders.base import ActionDecoder
-from maeselect.models.selector import ViewSelector, straight_through
+from maeselect.models.routing import every_view, one_view, to_float
+from maeselect.models.selector import ViewSelector, load_balance, straight_through, usage_entropy
 
 
 @dataclass
@@ -50,6 +52,34 @@ class NextChunk:
     encode: Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
     contexts: Callable[[], torch.Tensor]
     context_of: Callable[[torch.Tensor], torch.Tensor]
+
+    @classmethod
+    def seen_by(
+        cls,
+        observation: nn.Module,
+        raw: torch.Tensor,
+        qpos: torch.Tensor,
+        actions: torch.Tensor,
+        is_pad: torch.Tensor,
+        keys: torch.Tensor | None,
+        phi_cameras: torch.Tensor | None,
+        with_images: bool,
+    ) -> NextChunk:
+        """Chunk t+T of ``raw`` (B, V, 3, H, W) uint8 as the encoder ``observation`` sees it; ``keys``
+        (B,) context-cache ids or None, ``phi_cameras`` as :func:`~maeselect.models.routing.phi_sees`;
+        ``with_images``: keep every camera's float images (a pixel-space objective needs them)."""
+
+        def encode(views: torch.Tensor, view: torch.Tensor) -> torch.Tensor:
+            return observation(views, view[:, None], qpos)
+
+        def context_of(view: torch.Tensor) -> torch.Tensor:
+            return one_view(observation, raw, view, qpos, keys, phi_cameras)
+
+        def contexts() -> torch.Tensor:
+            return every_view(observation, raw, qpos, keys, phi_cameras)
+
+        images = to_float(raw) if with_images else None
+        return cls(qpos, actions, is_pad, images, encode, contexts, context_of)
 
 
 @dataclass
@@ -114,3 +144,24 @@ class ViewObjective(abc.ABC):
     def needs_images(self) -> bool:
         """Whether the objective reads ``nxt.images`` (pixels) rather than contexts only."""
         return False
+
+
+def anti_collapse(
+    selector: ViewSelector,
+    explore: Exploration,
+    context: torch.Tensor,
+    actions: torch.Tensor,
+    weights,
+    training: bool,
+) -> dict[str, torch.Tensor]:
+    """The usage-entropy and load-balance terms (``weights.entropy_weight``, ``weights.balance_weight``;
+    none when both are 0), from a selector pass on a detached C_t (B, N, D): they train psi only."""
+    if not (weights.entropy_weight or weights.balance_weight):
+        return {}
+    _, probs, choice = explore.choose(selector(context.detach(), actions), training)
+    out = {}
+    if weights.entropy_weight:
+        out["usage_entropy"] = usage_entropy(probs)
+    if weights.balance_weight:
+        out["load_balance"] = load_balance(probs, choice)
+    return out
