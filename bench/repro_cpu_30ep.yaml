@@ -4,7 +4,8 @@
 # Its runs go to repro/<task>/epochs30/ (`subdir`). Its first runs, before the subdir, replaced the
 # equal-epoch run folders of the same rows.
 # The fixed CPU size of bench/reproduce.py (issue 7), chosen on baseline probes only (Diffusion
-# Policy, ACT, MAE-Diffusion; never MAE-Select): see "How the CPU size was chosen" in BENCHMARKS.md.
+# Policy, ACT, MAE-Diffusion; never MAE-Select): see "How the CPU size was chosen" in
+# docs/history/issues-7-18.md.
 # Every policy row gets configs/<task>_<method>.yaml + configs/cpu.yaml + `policy` below (+ `resnet`
 # for the ResNet rows, + `selector` for MAE-Select, + `diffusion` for the diffusion-decoder rows);
 # the stage-0 MV-MAE gets configs/mae/<task>.yaml + configs/mae/cpu.yaml + `mae` below. Editing a
