@@ -1,7 +1,7 @@
 """Build DP-Select from one-camera checkpoints (:mod:`maeselect.compose`), ready for the closed-loop
 selector stage (``bench/selector_rollouts.py``).
 
-    .venv/bin/python bench/compose_select.py \\
+    .venv/bin/python -m bench compose_select \\
         --ckpt top=repro/box_in_bin_screen/epochs16/runs/dp_top/version_0/checkpoints/last.ckpt \\
         --ckpt left=repro/box_in_bin_screen/epochs16/runs/dp_left/version_0/checkpoints/last.ckpt \\
         --out repro/box_in_bin_screen/epochs16/composed/dp_select_composed.ckpt
@@ -15,13 +15,10 @@ import argparse
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
-from reproduce import load_size_file  # noqa: E402
-
-from maeselect.checkpoints import CheckpointError  # noqa: E402
-from maeselect.compose import compose, save  # noqa: E402
+from bench.paths import ROOT
+from bench.reproduce import load_size_file
+from maeselect.checkpoints import CheckpointError
+from maeselect.compose import compose, save
 
 
 def main(argv: list[str] | None = None) -> int:

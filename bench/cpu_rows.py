@@ -1,5 +1,7 @@
 """Build one ``bench/reproduce.py`` row at its CPU size, for the benchmarks that time training.
 
+    .venv/bin/python -m bench cpu_rows --method mae_select --steps 10   # prints the cli.py fit command
+
 A row here is exactly what ``reproduce.py`` trains (``configs/<task>_<method>.yaml`` +
 ``configs/cpu.yaml`` + the ``policy`` part of ``bench/repro_cpu.yaml`` + the ResNet / diffusion /
 selector parts the row reads), built in-process through the project's Lightning CLI, on a few
@@ -9,17 +11,15 @@ adds extra CLI overrides per entry (a variant is a list of ``--model.init_args..
 
 from __future__ import annotations
 
+import argparse
 import os
-import sys
+import shlex
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
-
-import reproduce  # noqa: E402
+from bench import reproduce
+from bench.paths import WORK
 
 TASK = "box_in_bin"
 
@@ -56,6 +56,22 @@ def collect_demos(out: Path, episodes: int = 4, task: str = TASK) -> Path:
     return out
 
 
+def timing_fit(steps: int) -> list[str]:
+    """Trainer overrides of a fit that only times ``steps`` training steps: one epoch cut to them, no
+    validation, no logger, checkpoints, callbacks or summary (each would cost time inside the steps)."""
+    return [
+        "--trainer.logger=false",
+        "--trainer.max_epochs=1",
+        f"--trainer.limit_train_batches={steps}",
+        "--trainer.limit_val_batches=0",
+        "--trainer.num_sanity_val_steps=0",
+        "--trainer.enable_checkpointing=false",
+        "--trainer.callbacks=[]",
+        "--trainer.enable_model_summary=false",
+        "--trainer.enable_progress_bar=false",
+    ]
+
+
 def fit_args(
     method: Method,
     data_dir: Path,
@@ -81,6 +97,8 @@ def fit_args(
     else:
         raise ValueError(f"views {views!r} is not 'both' or one of the cameras {cams} of {task}")
     row = reproduce.Row(method.key, "profile", method.config, method.label, row_views, method.args)
+    # The row's own command (bench/fit.py through reproduce), then what a timing fit changes: later
+    # options win in the Lightning CLI, so only the row's logger and episode count are taken out.
     cmd = reproduce.fit_args(task, row, work, s, "null")
     args = cmd[3:]  # drop python, cli.py, fit
     args = [a for a in args if not a.startswith(("--trainer.logger", "--data.init_args.episodes"))]
@@ -88,14 +106,7 @@ def fit_args(
         *args,
         f"--data.init_args.data_dir={data_dir}",
         "--data.init_args.episodes=null",
-        "--trainer.logger=false",
-        "--trainer.max_epochs=1",
-        f"--trainer.limit_train_batches={steps}",
-        "--trainer.limit_val_batches=0",
-        "--trainer.num_sanity_val_steps=0",
-        "--trainer.enable_checkpointing=false",
-        "--trainer.callbacks=[]",
-        "--trainer.enable_model_summary=false",
+        *timing_fit(steps),
         *extra,
     ]
 
@@ -114,16 +125,6 @@ def fit(cli) -> None:
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore")
         cli.trainer.fit(cli.model, datamodule=cli.datamodule)
-
-
-def write_json(path: str | Path, obj: dict) -> Path:
-    """``obj`` as JSON at ``path`` (its folder created), never half-written."""
-    from maeselect.data.stats import write_json_atomic
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(path, obj)
-    return path
 
 
 def threads(n: int) -> None:
@@ -159,3 +160,25 @@ def step_timer():
             return batch * (len(ends) - 1) / (ends[-1] - ends[0])
 
     return StepTimer()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the ``python cli.py fit`` command of one method's timing fit, as the tools build it."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--method", required=True, choices=list(BY_KEY), help="the row's method")
+    p.add_argument("--views", default="both", help="'both' or one camera (fixed-view methods)")
+    p.add_argument("--steps", type=int, default=10, help="training steps timed (default 10)")
+    p.add_argument("--data", default=str(WORK / "cpu_rows" / "data"), help="demonstrations folder")
+    p.add_argument("--work", default=str(WORK / "cpu_rows"), help="where the size overlay is written")
+    p.add_argument("--task", default=TASK)
+    a = p.parse_args(argv)
+    try:
+        args = fit_args(BY_KEY[a.method], Path(a.data), Path(a.work), a.steps, views=a.views, task=a.task)
+    except ValueError as e:
+        p.error(str(e))
+    print(shlex.join(["python", "cli.py", "fit", *args]))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -5,7 +5,7 @@ video on; the frames at ``--steps`` become one row of a picture, every checkpoin
 reader sees at which step one policy carries on and the other does not.
 
     R=repro/box_in_bin_disturbance/epochs16/runs C=version_0/checkpoints/last.ckpt
-    .venv/bin/python bench/filmstrip.py --seed 100002 --views left --steps 100,140,180,220,299 \\
+    .venv/bin/python -m bench filmstrip --seed 100002 --views left --steps 100,140,180,220,299 \\
         --ckpt "MAE-Diffusion left=$R/mae_diffusion_left/$C" \\
         --ckpt "best MAE-Select variant=$R/mae_select_cf_all_per_view/$C" \\
         --out bench/results/filmstrip_box_in_bin_disturbance_epochs16.png
@@ -21,11 +21,9 @@ import tempfile
 import textwrap
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-from maeselect.checkpoints import run_name  # noqa: E402
-from maeselect.eval.plots import save_figure  # noqa: E402
-from maeselect.eval.report import write_json  # noqa: E402
+from bench.jsonio import atomic_json
+from maeselect.checkpoints import run_name
+from maeselect.eval.plots import save_figure
 
 
 def labelled(spec: str) -> tuple[str, str]:
@@ -96,8 +94,8 @@ def main(argv: list[str] | None = None) -> int:
     fig.tight_layout()
     save_figure(fig, a.out)
     record["task"] = task
-    record["command"] = "python bench/filmstrip.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    write_json(Path(a.out).with_suffix(".json"), record)
+    record["command"] = "python -m bench filmstrip " + " ".join(argv if argv is not None else sys.argv[1:])
+    atomic_json(Path(a.out).with_suffix(".json"), record, indent=2)
     print(f"wrote {a.out}")
     return 0
 

@@ -57,15 +57,15 @@ step() {  # step NAME LIMIT_S COMMAND...: run it with its limit, log to OUT/NAME
   echo "bench/gpu.sh: $name rc=$rc in $(( $(date +%s) - t0 )) s (log $OUT/$name.log)"
 }
 
-step train_speed "${LIMITS[0]}" "$PY" bench/gpu_run.py speed "${SPEED[@]}" --precision bf16-mixed \
+step train_speed "${LIMITS[0]}" "$PY" -m bench gpu_run speed "${SPEED[@]}" --precision bf16-mixed \
   --out "$OUT/train_speed.json"
-step mae_speed "${LIMITS[1]}" "$PY" bench/mae_speed.py --device "$DEVICE" --out "$OUT/mae_speed.json"
-step perf "${LIMITS[2]}" "$PY" bench/perf.py --paper --device "$DEVICE" --batch-paper 32 --out "$OUT/perf.json"
+step mae_speed "${LIMITS[1]}" "$PY" -m bench mae_speed --device "$DEVICE" --out "$OUT/mae_speed.json"
+step perf "${LIMITS[2]}" "$PY" -m bench perf --paper --device "$DEVICE" --batch-paper 32 --out "$OUT/perf.json"
 # box_in_bin's cameras are top and left (configs/box_in_bin_mae_select.yaml).
-step medium "${LIMITS[3]}" "$PY" bench/reproduce.py --task box_in_bin --size "$SIZE" --results "$OUT" \
+step medium "${LIMITS[3]}" "$PY" -m bench reproduce --task box_in_bin --size "$SIZE" --results "$OUT" \
   --work "$WORK" --rows mae_select,mae_diffusion_top,mae_diffusion_left --fresh \
   --benchmarks "$OUT/BENCHMARKS_gpu.md"
-"$PY" bench/gpu_run.py summary --out "$OUT"
+"$PY" -m bench gpu_run summary --out "$OUT"
 rc=$?
 echo "bench/gpu.sh: $(( $(date +%s) - start )) s; results in $OUT (gpu.json)"
 exit $rc

@@ -11,9 +11,9 @@ GPU); samples/s after the warm-up steps and peak GPU memory. ``--size tiny`` is 
 status and wall time, the speed rows, and the medium-size comparison of MAE-Select against the best
 fixed view read from the ``bench/reproduce.py`` results it wrote.
 
-    .venv/bin/python bench/gpu_run.py speed --device cuda --precision bf16-mixed
-    .venv/bin/python bench/gpu_run.py speed --size tiny --device cpu --out /tmp/speed.json
-    .venv/bin/python bench/gpu_run.py summary --out bench/results/gpu
+    .venv/bin/python -m bench gpu_run speed --device cuda --precision bf16-mixed
+    .venv/bin/python -m bench gpu_run speed --size tiny --device cpu --out /tmp/speed.json
+    .venv/bin/python -m bench gpu_run summary --out bench/results/gpu
 """
 
 from __future__ import annotations
@@ -27,11 +27,11 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "bench"))
-
-import cpu_rows  # noqa: E402
-from policy_speed import PAPER_MVMAE  # noqa: E402
+from bench import cpu_rows
+from bench.fit import fit_args
+from bench.jsonio import atomic_json
+from bench.paths import RESULTS
+from bench.policy_speed import PAPER_MVMAE
 
 TASK = "box_in_bin"
 SIZES = {
@@ -42,34 +42,26 @@ SIZES = {
 
 
 def speed_args(method: cpu_rows.Method, size: str, data: Path, work: Path, a) -> list[str]:
+    """``cli.py fit`` arguments of ``method`` at ``size``, timing ``a.warmup + a.steps + 1`` steps on
+    ``a.device`` with ``a.workers`` loader workers and ``a.precision``."""
     _, overlays, mae_extra = SIZES[size]
-    args = ["--config", str(ROOT / "configs" / f"{TASK}_{method.config}.yaml")]
-    for o in overlays:
-        args += ["--config", str(ROOT / o)]
     accelerator = "gpu" if a.device.startswith("cuda") else "cpu"
-    args += [
-        f"--data.init_args.data_dir={data}",
-        "--data.init_args.episodes=null",
-        f"--data.init_args.num_workers={a.workers}",
-        "--model.init_args.mae_ckpt=null",
-        "--trainer.logger=false",
-        "--trainer.enable_progress_bar=false",
-        "--trainer.enable_model_summary=false",
-        "--trainer.enable_checkpointing=false",
-        "--trainer.callbacks=[]",
-        f"--trainer.default_root_dir={work}",
-        "--trainer.max_epochs=1",
-        f"--trainer.limit_train_batches={a.warmup + a.steps + 1}",
-        "--trainer.limit_val_batches=0",
-        "--trainer.num_sanity_val_steps=0",
-        f"--trainer.accelerator={accelerator}",
-        "--trainer.devices=1",
-        f"--trainer.precision={a.precision}",
-        *method.args,
-    ]
-    if method.key.startswith("mae"):
-        args += list(mae_extra)
-    return args
+    return fit_args(
+        [f"configs/{TASK}_{method.config}.yaml", *overlays],
+        data_dir=data,
+        mae_ckpt="null",
+        extra=[
+            "--data.init_args.episodes=null",
+            f"--data.init_args.num_workers={a.workers}",
+            *cpu_rows.timing_fit(a.warmup + a.steps + 1),
+            f"--trainer.default_root_dir={work}",
+            f"--trainer.accelerator={accelerator}",
+            "--trainer.devices=1",
+            f"--trainer.precision={a.precision}",
+            *method.args,
+            *(mae_extra if method.key.startswith("mae") else ()),
+        ],
+    )
 
 
 def speed(a) -> int:
@@ -122,10 +114,10 @@ def speed(a) -> int:
                 }
             )
             print(json.dumps(rows[-1]), flush=True)
-    cpu_rows.write_json(
+    atomic_json(
         Path(a.out),
         {
-            "command": "python bench/gpu_run.py " + " ".join(sys.argv[1:]),
+            "command": "python -m bench gpu_run " + " ".join(sys.argv[1:]),
             "device": torch.cuda.get_device_name(0)
             if a.device.startswith("cuda")
             else f"cpu x{os.cpu_count()}",
@@ -188,7 +180,7 @@ def summary(a) -> int:
         "medium": medium(out),
         "other_results": sorted(p.name for p in out.glob("*.json") if p.name not in ("gpu.json",)),
     }
-    cpu_rows.write_json(out / "gpu.json", result)
+    atomic_json(out / "gpu.json", result)
     print(json.dumps({k: result[k] for k in ("device", "all_steps_ok", "wall_s", "medium")}, indent=2))
     return 0 if result["all_steps_ok"] else 1
 
@@ -206,9 +198,9 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("--warmup", type=int, default=5)
     s.add_argument("--episodes", type=int, default=4)
     s.add_argument("--collect-workers", type=int, default=4)
-    s.add_argument("--out", default=str(ROOT / "bench" / "results" / "gpu" / "train_speed.json"))
+    s.add_argument("--out", default=str(RESULTS / "gpu" / "train_speed.json"))
     m = sub.add_parser("summary", help="gpu.json from the step log and results in --out")
-    m.add_argument("--out", default=str(ROOT / "bench" / "results" / "gpu"))
+    m.add_argument("--out", default=str(RESULTS / "gpu"))
     a = p.parse_args(argv)
     if a.cmd == "speed":
         bad = [x for x in a.methods.split(",") if x not in cpu_rows.BY_KEY]

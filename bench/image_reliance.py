@@ -13,7 +13,7 @@ demonstrations' mean chunk at ``t``:
   look); well above 1: it does.
 - ``own_frames`` above ``mean_chunk``: at that step the policy knows less than the average chunk.
 
-    .venv/bin/python bench/image_reliance.py \\
+    .venv/bin/python -m bench image_reliance \\
         --ckpt repro/box_in_cabinet/runs/dp_top/version_0/checkpoints/last.ckpt \\
         --data repro/box_in_cabinet/data --out bench/results/image_reliance_box_in_cabinet_dp_top.json
 
@@ -23,14 +23,10 @@ Fixed-view policies are shown the views they were trained on; MAE-Select needs `
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import h5py
 import numpy as np
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 
 def load_episodes(data: Path, n: int, views: list[str], steps: list[int], size: int) -> list[dict]:
@@ -108,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import torch
 
-    from maeselect.eval.report import write_json
+    from bench.jsonio import atomic_json
     from maeselect.policy import CheckpointPolicy
 
     torch.set_num_threads(1)
@@ -140,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
             f"(x{r['ratio']}), mean chunk {r['mean_chunk']:.4f}"
         )
     if args.out:
-        write_json(args.out, report)
+        atomic_json(args.out, report, indent=2)
         print(f"wrote {args.out}")
     return 0
 

@@ -7,8 +7,8 @@ flat wall, banded table, two moving boxes), stored one frame a chunk, uncompress
 plus 480x640 frames resized on the fly (a real rig's recordings). Results go to
 ``bench/results/loader_speed.json``.
 
-    .venv/bin/python bench/loader_speed.py                 # about 3 minutes on 2 cores
-    .venv/bin/python bench/loader_speed.py --episodes 8 --batches 10   # quick look
+    .venv/bin/python -m bench loader_speed                 # about 3 minutes on 2 cores
+    .venv/bin/python -m bench loader_speed --episodes 8 --batches 10   # quick look
 """
 
 from __future__ import annotations
@@ -29,11 +29,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from maeselect.data import ChunkDataModule  # noqa: E402
-from maeselect.data.stats import write_json_atomic  # noqa: E402
+from bench.jsonio import atomic_json
+from bench.paths import RESULTS
+from maeselect.data import ChunkDataModule
 
 CAMERAS = ["top", "left"]
 COMPRESSIONS = {
@@ -124,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--length", type=int, default=400)
     parser.add_argument("--batches", type=int, default=30, help="timed batches per configuration")
     parser.add_argument("--batch-size", type=int, default=32)
-    parser.add_argument("--out", default=str(ROOT / "bench" / "results" / "loader_speed.json"))
+    parser.add_argument("--out", default=str(RESULTS / "loader_speed.json"))
     parser.add_argument("--tmp", default=None, help="where to write the datasets (removed afterwards)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
@@ -166,11 +164,11 @@ def main(argv: list[str] | None = None) -> int:
                     "h5py": h5py.__version__, "hdf5": h5py.version.hdf5_version,
                     "loadavg_before": [round(x, 2) for x in load_before],
                     "loadavg_after": [round(x, 2) for x in os.getloadavg()]},
-        "command": "python bench/loader_speed.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "command": "python -m bench loader_speed " + " ".join(argv if argv is not None else sys.argv[1:]),
     }
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(out, result)
+    atomic_json(out, result)
     print(f"wrote {out}")
     return 0
 

@@ -1,7 +1,7 @@
 """Training speed and peak memory of the MV-MAE at the paper's size and at our CPU size.
 
-    python bench/mae_speed.py                       # CPU, both sizes, writes bench/results/mae_speed.json
-    python bench/mae_speed.py --device cuda --amp bf16 --batch-paper 64
+    python -m bench mae_speed                       # CPU, both sizes, writes bench/results/mae_speed.json
+    python -m bench mae_speed --device cuda --amp bf16 --batch-paper 64
 
 For each size, in a fresh subprocess (so peak memory is that size's alone), times full training steps
 of :class:`maeselect.models.mvmae.MVMAE` on random inputs with two views: forward (Eq. 1 with the
@@ -26,8 +26,9 @@ import time
 from datetime import UTC, datetime
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-OUT = ROOT / "bench" / "results" / "mae_speed.json"
+from bench.paths import RESULTS
+
+OUT = RESULTS / "mae_speed.json"
 
 # The two sizes of configs/mae/<task>.yaml and configs/mae/cpu.yaml (two views, the box tasks' 7-D state).
 SIZES = {
@@ -197,12 +198,12 @@ def main(argv: list[str] | None = None) -> int:
             f"context() {out['context_samples_per_s']:.1f}/s, {mem}, {out['params_m']} M params"
         )
     device_name = torch.cuda.get_device_name(device) if gpu else (platform.processor() or platform.machine())
-    from maeselect.eval.report import write_json
+    from bench.jsonio import atomic_json
 
-    write_json(
+    atomic_json(
         args.out,
         dict(
-            command="python bench/mae_speed.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+            command="python -m bench mae_speed " + " ".join(argv if argv is not None else sys.argv[1:]),
             date=datetime.now(UTC).isoformat(timespec="seconds"),
             device=device,
             device_name=device_name,
@@ -213,6 +214,7 @@ def main(argv: list[str] | None = None) -> int:
             results=results,
             errors=errors,
         ),
+        indent=2,
     )
     print(f"wrote {args.out}")
     return 1 if errors else 0

@@ -31,7 +31,7 @@ An entry is a config and CLI overrides: a fast path is measured by adding, e.g.,
 ``Entry("mae_select_frozen", "mae_select", ("--model.init_args.freeze_mae=true",))`` to ``ENTRIES``
 and a ``Target`` that divides two entries.
 
-    .venv/bin/python bench/perf.py            # about 3 minutes on 2 cores
+    .venv/bin/python -m bench perf            # about 3 minutes on 2 cores
 """
 
 from __future__ import annotations
@@ -47,16 +47,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import torch
+import yaml
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
-
-import yaml  # noqa: E402
-from plateau import epoch_label  # noqa: E402
-from policy_speed import measure_side_by_side  # noqa: E402
-
-from maeselect.eval.report import write_json  # noqa: E402
+from bench.fit import NO_LOGGER, fit_args
+from bench.jsonio import atomic_json
+from bench.paths import RESULTS, ROOT
+from bench.plateau import epoch_label
+from bench.policy_speed import measure_side_by_side
 
 TASK = "box_in_bin"
 CHUNK = 20
@@ -77,7 +74,10 @@ CACHED = (*FROZEN, "--model.init_args.context_cache=true")
 CONTEXT_STE = ("--model.init_args.objective_args={space: context}",)
 ENTRIES = (
     Entry("dp", "dp"),
-    Entry("mae_diffusion", "mae_diffusion"),
+    Entry("mae_diffusion", "mae_diffusion"),  # its config's default: both cameras, one chunk
+    # One fixed camera: what MAE-Select sees of each chunk, so the 2.2x target compares the cost of
+    # selecting (two chunks, the selector), not of a second camera.
+    Entry("mae_diffusion_top", "mae_diffusion", ("--model.init_args.views=[top]",)),
     Entry("mae_select", "mae_select"),
     # The frozen-MV-MAE fast path (issue 19): contexts under no_grad, no L_MAE, the estimator in
     # context space; then with every frame's context cached (the steady state after one epoch:
@@ -90,22 +90,28 @@ ENTRIES = (
 
 @dataclass(frozen=True)
 class Target:
-    """``numerator``'s cost per sample over ``denominator``'s (both CPU-size entries): at most ``bound``."""
+    """``numerator``'s cost per sample over ``denominator``'s (both CPU-size entries): at most ``bound``.
+    ``views`` says what each side looks at, so that a ratio is read as the comparison it is."""
 
     name: str
     numerator: str
     denominator: str
     bound: float
     what: str
+    views: tuple[str, str]
 
 
 TARGETS = (
     Target(
         "mae_select_cost_over_mae_diffusion",
         "mae_select",
-        "mae_diffusion",
+        "mae_diffusion_top",
         2.2,
-        "MAE-Select's training cost per sample over MAE-Diffusion's, the paper's gradients (two chunks)",
+        "MAE-Select's training cost per sample over one-camera MAE-Diffusion's, the paper's gradients",
+        (
+            "MAE-Select: one camera a chunk (the selector's), on two chunks (t and t+T), and the selector",
+            "MAE-Diffusion: one fixed camera (top), on one chunk",
+        ),
     ),
     Target(
         "mae_select_cached_cost_over_paper",
@@ -113,6 +119,7 @@ TARGETS = (
         "mae_select",
         0.25,
         "MAE-Select on the frozen, cached MV-MAE against the paper's path: at least 4x its samples/s",
+        ("MAE-Select, frozen and cached MV-MAE", "MAE-Select, the paper's path"),
     ),
 )
 
@@ -157,6 +164,7 @@ def targets(rows: list[dict], size: str = "cpu") -> dict:
                 "ratio": round(ratio, 2),
                 "bound": t.bound,
                 "met": ratio <= t.bound,
+                "views": {"numerator": t.views[0], "denominator": t.views[1]},
             }
     return out
 
@@ -198,18 +206,19 @@ def train_checkpoint(data_dir: Path, out: Path) -> Path:
 
     args = [
         "fit",
-        "--config",
-        str(ROOT / "configs" / f"{TASK}_mae_select.yaml"),
-        "--config",
-        str(ROOT / "configs" / "cpu.yaml"),
-        f"--data.init_args.data_dir={data_dir}",
-        f"--data.init_args.chunk_size={CHUNK}",
-        "--trainer.max_epochs=1",
-        "--trainer.limit_train_batches=3",
-        "--trainer.limit_val_batches=0",
-        "--trainer.logger=false",
-        "--trainer.enable_progress_bar=false",
-        f"--trainer.default_root_dir={out}",
+        *fit_args(
+            [f"configs/{TASK}_mae_select.yaml", "configs/cpu.yaml"],
+            data_dir=data_dir,
+            logger=NO_LOGGER,
+            epochs=1,
+            extra=[
+                f"--data.init_args.chunk_size={CHUNK}",
+                "--trainer.limit_train_batches=3",
+                "--trainer.limit_val_batches=0",
+                "--trainer.enable_progress_bar=false",
+                f"--trainer.default_root_dir={out}",
+            ],
+        ),
     ]
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore")
@@ -309,13 +318,13 @@ def render_saving(episode_len: int, size: int = 72, reps: int = 30) -> dict:
     }
 
 
-PLATEAU = ROOT / "bench" / "results" / "epochs30" / "plateau_paper_path.json"
+PLATEAU = RESULTS / "epochs30" / "plateau_paper_path.json"
 
 
 def copied(result: dict, plateau: Path) -> dict:
     """``result`` with the figures other benchmarks measured: collection (``sim_speed.json``) and
     the plateau target (``plateau``, written by ``bench/plateau.py``)."""
-    sim = ROOT / "bench" / "results" / "sim_speed.json"
+    sim = RESULTS / "sim_speed.json"
     if sim.exists():
         s = json.loads(sim.read_text())
         result["collection"] = {
@@ -325,7 +334,7 @@ def copied(result: dict, plateau: Path) -> dict:
             }
             for task, v in ((t, d["collection"]) for t, d in s["tasks"].items())
         }
-        result["collection"]["source"] = "bench/results/sim_speed.json (python bench/sim_speed.py)"
+        result["collection"]["source"] = "bench/results/sim_speed.json (python -m bench sim_speed)"
     if plateau.exists():
         p = json.loads(plateau.read_text())
         keep = ("task", "row", "metric", "epochs", "plateau_epoch", "minutes_to_plateau", "train_minutes")
@@ -353,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episodes", type=int, default=3)
     p.add_argument("--device", default="cpu", help="torch device of training and of the policy (cpu, cuda)")
     p.add_argument("--batch-paper", type=int, default=4, help="batch at the paper size (a GPU: 32)")
-    p.add_argument("--out", default=str(ROOT / "bench" / "results" / "perf.json"))
+    p.add_argument("--out", default=str(RESULTS / "perf.json"))
     p.add_argument("--plateau", default=str(PLATEAU), help="bench/plateau.py's JSON of the plateau target")
     p.add_argument("--copy-only", action="store_true", help="refresh only the copied figures of --out")
     args = p.parse_args(argv)
@@ -361,14 +370,14 @@ def main(argv: list[str] | None = None) -> int:
         path = Path(args.out)
         if not path.exists():
             raise SystemExit(f"perf: --copy-only needs an existing --out file; {path} does not exist")
-        write_json(path, copied(json.loads(path.read_text()), Path(args.plateau)))
+        atomic_json(path, copied(json.loads(path.read_text()), Path(args.plateau)), indent=2)
         print(f"refreshed the copied figures of {path}")
         return 0
     torch.set_num_threads(os.cpu_count() or 1)
     device = torch.device(args.device)
     from maeselect.sim.collect import collect
 
-    result: dict = {"command": "python bench/perf.py " + " ".join(sys.argv[1:] if argv is None else argv)}
+    result: dict = {"command": "python -m bench perf " + " ".join(sys.argv[1:] if argv is None else argv)}
     cuda = device.type == "cuda"
     result["device"] = torch.cuda.get_device_name(device) if cuda else f"cpu x{os.cpu_count()}"
     with tempfile.TemporaryDirectory() as tmp:
@@ -403,7 +412,7 @@ def main(argv: list[str] | None = None) -> int:
         result["rendering"] = render_saving(int(result["evaluation"]["chunks_per_episode"] * CHUNK))
     copied(result, Path(args.plateau))
     path = Path(args.out)
-    write_json(path, result)
+    atomic_json(path, result, indent=2)
     print(json.dumps({k: v for k, v in result.items() if k != "training_and_latency"}, indent=2))
     print(f"wrote {path}")
     return 0

@@ -17,7 +17,7 @@ in the simulator), as in ``bench/view_oracle.py``, whose held-out demonstrations
 900000) it shares::
 
     runs=repro/box_in_bin_disturbance/epochs16/runs
-    .venv/bin/python bench/phase_error.py --view left --name epochs16 \\
+    .venv/bin/python -m bench phase_error --view left --name epochs16 \\
         --ckpt mae_diffusion_left=$runs/mae_diffusion_left/version_0/checkpoints/last.ckpt \\
         --ckpt variant=$runs/mae_select_cf_all_per_view/version_0/checkpoints/last.ckpt
 
@@ -36,12 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
-from maeselect.eval.report import write_json  # noqa: E402
-
-RESULTS = ROOT / "bench" / "results"
+from bench.jsonio import atomic_json
+from bench.paths import RESULTS, WORK
 
 
 def view_ids(module, view: str, b: int):
@@ -170,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--samples", type=int, default=2, help="sampled chunks per start for the L1 (2)")
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--threads", type=int, default=1, help="torch threads (1, for beside training fits)")
-    ap.add_argument("--work", default=str(ROOT / "repro"), help="where the held-out demonstrations go")
+    ap.add_argument("--work", default=str(WORK), help="where the held-out demonstrations go")
     a = ap.parse_args(argv)
     import torch
 
@@ -184,9 +180,9 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"--ckpt: labels must differ; got {[label for label, _ in specs]}")
     policies = {label: CheckpointPolicy.from_checkpoint(path) for label, path in specs}
     report = measure(policies, a.view, a.episodes, a.stride, a.draws, a.samples, a.batch, Path(a.work))
-    report["command"] = "python bench/phase_error.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    report["command"] = "python -m bench phase_error " + " ".join(argv if argv is not None else sys.argv[1:])
     out = RESULTS / f"phase_error_{report['task']}_{a.name}.json"
-    write_json(out, report)
+    atomic_json(out, report, indent=2)
     for label, rec in report["policies"].items():
         phases = ", ".join(f"{s} {v:.4f}" for s, v in rec["l1"]["per_phase"].items())
         print(f"{label}: chunk L1 {rec['l1']['all']:.4f} ({phases})")

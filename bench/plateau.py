@@ -13,9 +13,9 @@ says which metric it used. ``--metric action_l1`` judges ``val/action_l1`` inste
 chunk's error against the demonstration, which does not carry the diffusion loss's random noise
 levels and draws (at the CPU size those dominate ``val/loss``'s epoch-to-epoch changes).
 
-    .venv/bin/python bench/plateau.py                 # every task of bench/results
-    .venv/bin/python bench/plateau.py --tasks box_in_bin --within 0.05 --minutes 60
-    .venv/bin/python bench/plateau.py --metric action_l1  # writes plateau_action_l1.json
+    .venv/bin/python -m bench plateau                 # every task of bench/results
+    .venv/bin/python -m bench plateau --tasks box_in_bin --within 0.05 --minutes 60
+    .venv/bin/python -m bench plateau --metric action_l1  # writes plateau_action_l1.json
 """
 
 from __future__ import annotations
@@ -27,13 +27,9 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-RESULTS = ROOT / "bench" / "results"
-
-from reproduce import home_of, work_of  # noqa: E402  (bench/ is this script's folder)
-
-from maeselect.eval.report import write_json  # noqa: E402
+from bench.jsonio import atomic_json
+from bench.paths import RESULTS, WORK
+from bench.reproduce import home_of, work_of
 
 
 def epoch_losses(metrics: Path, metric: str = "loss") -> tuple[str, dict[int, float]]:
@@ -105,7 +101,7 @@ def row_report(
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--work", default=str(ROOT / "repro"), help="bench/reproduce.py's work folder")
+    ap.add_argument("--work", default=str(WORK), help="bench/reproduce.py's work folder")
     ap.add_argument(
         "--tasks", default=None, help="comma-separated (default: every task with a results file in --results)"
     )
@@ -131,7 +127,9 @@ def main(argv: list[str] | None = None) -> int:
     for task in tasks:
         res = Path(a.results) / f"repro_{task}.json"
         if not res.exists():
-            raise SystemExit(f"{res}: no results of task {task!r}; run bench/reproduce.py --task {task}")
+            raise SystemExit(
+                f"{res}: no results of task {task!r}; run python -m bench reproduce --task {task}"
+            )
         d = json.loads(res.read_text())
         s = d.get("size", {})
         home = home_of(work_of(work, task, s), s)  # a size's ``subdir`` (and ``cameras``) hold its own runs
@@ -140,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
             if got is not None:
                 report.append(got)
     doc = {
-        "command": "python bench/plateau.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "command": "python -m bench plateau " + " ".join(argv if argv is not None else sys.argv[1:]),
         "metric": a.metric,
         "within": a.within,
         "target_minutes": a.minutes,
@@ -148,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
         "rows": report,
     }
     name = "plateau.json" if a.metric == "loss" else f"plateau_{a.metric}.json"
-    write_json(Path(a.out) if a.out else Path(a.results) / name, doc)
+    atomic_json(Path(a.out) if a.out else Path(a.results) / name, doc, indent=2)
     print("| task | row | epochs | last three within | plateau at epoch | train min | minutes to plateau |")
     print("|---|---|---:|---:|---:|---:|---:|")
     for r in report:

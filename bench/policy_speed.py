@@ -11,8 +11,8 @@ experiment configs (``configs/box_in_bin_<method>.yaml``, paper size; the same p
 
 Results go to ``bench/results/policy_speed.json``; the figures are in the README.
 
-    .venv/bin/python bench/policy_speed.py                      # CPU: both sizes (paper size briefly)
-    .venv/bin/python bench/policy_speed.py --device cuda --batch 32   # on a GPU
+    .venv/bin/python -m bench policy_speed                      # CPU: both sizes (paper size briefly)
+    .venv/bin/python -m bench policy_speed --device cuda --batch 32   # on a GPU
 """
 
 from __future__ import annotations
@@ -31,9 +31,9 @@ from pathlib import Path
 
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-from maeselect.eval.report import write_json  # noqa: E402
+from bench.fit import NO_LOGGER, fit_args
+from bench.jsonio import atomic_json
+from bench.paths import RESULTS
 
 METHODS = ["dp", "mae_diffusion", "mae_select"]
 PAPER_MVMAE = (
@@ -48,17 +48,13 @@ def build(method: str, cpu: bool, extra: Sequence[str] = ()):
     size; ``extra``: further CLI overrides (``--model.init_args.freeze_mae=true``), applied last."""
     from maeselect.train import build_cli
 
-    args = [
-        "--config",
-        str(ROOT / "configs" / f"box_in_bin_{method}.yaml"),
-        "--trainer.logger=false",
-        "--model.init_args.mae_ckpt=null",
-    ]
-    if cpu:
-        args[2:2] = ["--config", str(ROOT / "configs" / "cpu.yaml")]
-    elif method.startswith("mae"):
-        args.append(PAPER_MVMAE)
-    args += list(extra)
+    paper_mae = [PAPER_MVMAE] if not cpu and method.startswith("mae") else []
+    args = fit_args(
+        [f"configs/box_in_bin_{method}.yaml", *(["configs/cpu.yaml"] if cpu else [])],
+        logger=NO_LOGGER,
+        mae_ckpt="null",
+        extra=[*paper_mae, *extra],
+    )
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore")
         c = build_cli(args, run=False)
@@ -217,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=5)
     p.add_argument("--latency-reps", type=int, default=20)
     p.add_argument("--sizes", default="cpu,paper")
-    p.add_argument("--out", default=str(ROOT / "bench" / "results" / "policy_speed.json"))
+    p.add_argument("--out", default=str(RESULTS / "policy_speed.json"))
     args = p.parse_args(argv)
     device = torch.device(args.device)
     if device.type == "cpu":
@@ -238,11 +234,11 @@ def main(argv: list[str] | None = None) -> int:
         else f"cpu x{torch.get_num_threads()}",
         "platform": platform.platform(),
         "torch": torch.__version__,
-        "command": "python bench/policy_speed.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "command": "python -m bench policy_speed " + " ".join(argv if argv is not None else sys.argv[1:]),
         "rows": rows,
     }
     path = Path(args.out)
-    write_json(path, out)
+    atomic_json(path, out, indent=2)
     print(f"wrote {path}")
     return 0
 

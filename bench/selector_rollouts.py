@@ -6,7 +6,7 @@ one policy for every view, whose selector never trained). Its selector's argmax 
 before and after on the same seeds (default 100000..100049); training rolls out other seeds
 (default from 200000), each ``--runs`` times.
 
-    .venv/bin/python bench/selector_rollouts.py \
+    .venv/bin/python -m bench selector_rollouts \
         --ckpt repro/box_in_bin/runs/mae_agnostic_heads/version_0/checkpoints/last.ckpt
 
 Writes ``bench/results/selector_rollouts_<task>_<name>.json`` after every update (a rerun starts
@@ -23,13 +23,11 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-from maeselect.checkpoints import run_name  # noqa: E402
-from maeselect.eval.plots import save_figure  # noqa: E402
-from maeselect.eval.report import outcome, write_json  # noqa: E402
-
-RESULTS = ROOT / "bench" / "results"
+from bench.jsonio import atomic_json
+from bench.paths import RESULTS, WORK
+from maeselect.checkpoints import run_name
+from maeselect.eval.plots import save_figure
+from maeselect.eval.report import outcome
 
 
 def plot_curve(history: list[dict], cameras: list[str], path: Path, title: str) -> None:
@@ -74,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--train-seed", type=int, default=200_000, help="first training seed (200000)")
     ap.add_argument("--episodes", type=int, default=50, help="evaluation episodes (50)")
     ap.add_argument("--seed", type=int, default=100_000, help="first evaluation seed (100000)")
-    ap.add_argument("--work", default=str(ROOT / "repro"), help="where the evaluations' folders go")
+    ap.add_argument("--work", default=str(WORK), help="where the evaluations' folders go")
     a = ap.parse_args(argv)
     from tqdm import tqdm
 
@@ -107,14 +105,14 @@ def main(argv: list[str] | None = None) -> int:
         "task": task_id,
         "seeds": [a.seed, a.seed + a.episodes - 1],
         "settings": settings,
-        "command": " ".join(["python bench/selector_rollouts.py", *(sys.argv[1:] if argv is None else argv)]),
+        "command": " ".join(["python -m bench selector_rollouts", *(sys.argv[1:] if argv is None else argv)]),
         "history": [],
     }
     folder = Path(a.work) / task_id / "eval"
     rep = evaluate(policy, task_id, eval_seeds, folder / f"{name}@select_untrained", resume=False)
     res["before"] = outcome(rep)
     print(f"untrained selector: {rep['successes']}/{rep['n_episodes']} {rep['ci95']}", flush=True)
-    write_json(out, res)
+    atomic_json(out, res, indent=2)
 
     task = registry.make(task_id)
     bar = tqdm(total=a.updates, desc="selector updates", unit="update")
@@ -123,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     def on_update(summary: dict) -> None:
         res["history"].append(summary)
         res["train_wall_s"] = round(time.perf_counter() - t0, 1)
-        write_json(out, res)
+        atomic_json(out, res, indent=2)
         bar.update(1)
         bar.set_postfix(ret=summary["mean_return"], **{c: s for c, s in summary["view_share"].items()})
 
@@ -147,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     rep = evaluate(again, task_id, eval_seeds, folder / f"{name}@select_rollouts", resume=False)
     res["after"] = outcome(rep)
     res["trained_checkpoint"] = str(trained)
-    write_json(out, res)
+    atomic_json(out, res, indent=2)
     views = folder / f"{name}@select_rollouts" / "views.png"
     if views.exists():  # the trained selector's cameras per chunk and phase, beside the curve
         shutil.copyfile(views, out.with_name(out.stem + "_views.png"))

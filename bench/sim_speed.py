@@ -1,7 +1,7 @@
 """Simulation speed: physics, rendering and collection rates of ``insertion`` and ``box_in_bin``.
 
-    .venv/bin/python bench/sim_speed.py            # full run (a few minutes on 2 cores)
-    .venv/bin/python bench/sim_speed.py --quick    # smoke run (fewer steps and episodes)
+    .venv/bin/python -m bench sim_speed            # full run (a few minutes on 2 cores)
+    .venv/bin/python -m bench sim_speed --quick    # smoke run (fewer steps and episodes)
 
 Writes ``bench/results/sim_speed.json`` and prints a Markdown table. Figures:
 
@@ -30,17 +30,17 @@ import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+import maeselect  # noqa: F401  (it sets MUJOCO_GL, which mujoco reads when imported)
 
-import maeselect  # noqa: E402,F401,I001  (MUJOCO_GL before mujoco)
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-from tqdm import tqdm  # noqa: E402
+# isort: split
+import mujoco
+import numpy as np
+from tqdm import tqdm
 
-from maeselect.sim import registry  # noqa: E402
-from maeselect.sim.collect import collect  # noqa: E402
-from maeselect.eval.report import write_json  # noqa: E402
+from bench.jsonio import atomic_json
+from bench.paths import RESULTS
+from maeselect.sim import registry
+from maeselect.sim.collect import collect
 
 TASKS = ("insertion", "box_in_bin")
 SIZES = (96, 224)
@@ -157,7 +157,7 @@ def table(results: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="fewer steps and episodes (a smoke run)")
-    p.add_argument("--out", default=str(REPO / "bench" / "results" / "sim_speed.json"))
+    p.add_argument("--out", default=str(RESULTS / "sim_speed.json"))
     p.add_argument("--tasks", default=",".join(TASKS), help="comma-separated task ids")
     args = p.parse_args(argv)
     import torch
@@ -165,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     tasks = [t for t in args.tasks.split(",") if t]
     results = {
-        "command": "bench/sim_speed.py" + (" --quick" if args.quick else ""),
+        "command": "python -m bench sim_speed" + (" --quick" if args.quick else ""),
         "machine": {"cpus": os.cpu_count(), "load_avg_before": [round(x, 2) for x in os.getloadavg()],
                     "python": platform.python_version(), "mujoco": mujoco.__version__,
                     "MUJOCO_GL": os.environ.get("MUJOCO_GL")},
@@ -178,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
             results["tasks"][task_id] = bench_task(task_id, args.quick, bar)
     results["machine"]["load_avg_after"] = [round(x, 2) for x in os.getloadavg()]
     out = Path(args.out)
-    write_json(out, results)
+    atomic_json(out, results, indent=2)
     print(table(results))
     print(f"wrote {out}")
     return 0

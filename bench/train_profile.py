@@ -21,7 +21,7 @@ Backward time is given to the part whose forward op made each autograd node (pro
 numbers). The figures are shares of a step, which survive the machine's load better than times; the
 load average is recorded with them. Runs on 2 threads in about 2 minutes.
 
-    .venv/bin/python bench/train_profile.py
+    .venv/bin/python -m bench train_profile
 """
 
 from __future__ import annotations
@@ -41,10 +41,9 @@ import torch
 from lightning.pytorch.profilers import Profiler
 from torch.profiler import ProfilerActivity, profile, record_function
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "bench"))
-
-import cpu_rows  # noqa: E402
+from bench import cpu_rows
+from bench.jsonio import atomic_json
+from bench.paths import RESULTS
 
 PARTS = ("data", "encoder_fwd", "encoder_bwd", "l_mae", "decoder", "selector", "optimizer", "ema", "other")
 HEADERS = {
@@ -260,7 +259,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--warmup", type=int, default=1, help="steps before the profiled ones (cache, allocator)")
     p.add_argument("--steps", type=int, default=3, help="profiled steps per method")
     p.add_argument("--episodes", type=int, default=4, help="demonstrations collected for the loader")
-    p.add_argument("--out", default=str(ROOT / "bench" / "results" / "profile.json"))
+    p.add_argument("--out", default=str(RESULTS / "profile.json"))
     args = p.parse_args(argv)
     unknown = [m for m in args.methods.split(",") if m not in cpu_rows.BY_KEY]
     if unknown:
@@ -276,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{row['label']}: {row['step_ms']:.0f} ms/step " + json.dumps(row["share"]), flush=True)
             rows.append(row)
     out = {
-        "command": "python bench/train_profile.py " + " ".join(sys.argv[1:] if argv is None else argv),
+        "command": "python -m bench train_profile " + " ".join(sys.argv[1:] if argv is None else argv),
         "device": f"cpu, {torch.get_num_threads()} threads",
         "platform": platform.platform(),
         "torch": torch.__version__,
@@ -288,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
         "rows": rows,
         "table_md": table_md(rows),
     }
-    path = cpu_rows.write_json(args.out, out)
+    path = atomic_json(args.out, out)
     print(out["table_md"])
     print(f"wrote {path}")
     return 0

@@ -19,7 +19,7 @@ trained) and held-out demonstrations of its task, every chunk pair (t, t+T) give
    often each picks the oracle's camera (only for a policy whose selector trained).
 
     ckpt=repro/box_in_bin/runs/mae_agnostic/version_0/checkpoints/last.ckpt
-    .venv/bin/python bench/view_oracle.py --ckpt $ckpt
+    .venv/bin/python -m bench view_oracle --ckpt $ckpt
 
 Writes ``bench/results/view_oracle_<task>_<name>.json`` and a picture beside it. The held-out
 demonstrations (seeds from 900000, never used for training or evaluation) are collected once into
@@ -38,13 +38,11 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-from maeselect.checkpoints import run_name  # noqa: E402
-from maeselect.eval.plots import save_figure  # noqa: E402
-from maeselect.eval.report import write_json  # noqa: E402
+from bench.jsonio import atomic_json
+from bench.paths import RESULTS, WORK
+from maeselect.checkpoints import run_name
+from maeselect.eval.plots import save_figure
 
-RESULTS = ROOT / "bench" / "results"
 HELDOUT_SEED = 900_000
 
 
@@ -378,15 +376,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--draws", type=int, default=8, help="common random draws per chunk (8)")
     ap.add_argument("--stride", type=int, default=5, help="take chunk starts t divisible by this (5)")
     ap.add_argument("--batch", type=int, default=32)
-    ap.add_argument("--work", default=str(ROOT / "repro"), help="where the held-out demonstrations go")
+    ap.add_argument("--work", default=str(WORK), help="where the held-out demonstrations go")
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
     torch.manual_seed(a.seed)
     report = measure(a.ckpt, a.episodes, a.draws, a.stride, a.batch, Path(a.work))
     name = a.name or run_name(a.ckpt)
-    report["command"] = "python bench/view_oracle.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    report["command"] = "python -m bench view_oracle " + " ".join(argv if argv is not None else sys.argv[1:])
     out = RESULTS / f"view_oracle_{report['task']}_{name}.json"
-    write_json(out, report)
+    atomic_json(out, report, indent=2)
     picture(report, out.with_suffix(".png"))
     print(json.dumps({k: report[k] for k in ("phases", "straight_through")}, indent=1))
     print(f"wrote {out} and {out.with_suffix('.png')}")

@@ -19,7 +19,7 @@ choice is replaced by a schedule:
   loses. ``expert:<k>:hold`` is its control: the expert's first ``k`` chunks, then the arm holds
   the expert's last action (what the expert's chunks achieve without the policy).
 
-    .venv/bin/python bench/view_schedule.py --ckpt <last.ckpt> --schedules 'fixed:top,grasp:top>left'
+    .venv/bin/python -m bench view_schedule --ckpt <last.ckpt> --schedules 'fixed:top,grasp:top>left'
 
 Each schedule is evaluated on the same seeds (default 100000..100049) and written to
 ``bench/results/view_schedule_<task>_<name>.json`` as soon as it finishes (a rerun skips finished
@@ -35,14 +35,11 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-from reproduce import file_sha256  # noqa: E402  (bench/ is this script's folder)
-
-from maeselect.checkpoints import run_name  # noqa: E402
-from maeselect.eval.report import outcome, write_json  # noqa: E402
-
-RESULTS = ROOT / "bench" / "results"
+from bench.jsonio import atomic_json
+from bench.paths import RESULTS, WORK
+from bench.reproduce import file_sha256
+from maeselect.checkpoints import run_name
+from maeselect.eval.report import outcome
 
 
 class Scheduled:
@@ -134,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--name", help="result name (default: the run folder's name)")
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--seed", type=int, default=100_000, help="first evaluation seed (100000)")
-    ap.add_argument("--work", default=str(ROOT / "repro"), help="where the evaluations' folders go")
+    ap.add_argument("--work", default=str(WORK), help="where the evaluations' folders go")
     ap.add_argument(
         "--then-ckpt",
         help="a second policy that acts after the switch of a grasp: or time: schedule (a handoff between "
@@ -197,10 +194,10 @@ def main(argv: list[str] | None = None) -> int:
             checkpoint=a.ckpt,
         )
         done["schedules"][spec] = outcome(rep)
-        done["command"] = "python bench/view_schedule.py " + " ".join(
+        done["command"] = "python -m bench view_schedule " + " ".join(
             argv if argv is not None else sys.argv[1:]
         )
-        write_json(out, done)
+        atomic_json(out, done, indent=2)
         print(f"{spec}: {rep['successes']}/{rep['n_episodes']} {rep['ci95']}", flush=True)
     print(f"wrote {out}")
     return 0

@@ -7,17 +7,12 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 import torch
 
-ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "bench"))
-
-import gpu_run  # noqa: E402
-import perf  # noqa: E402
-import reproduce  # noqa: E402
+from bench import cpu_rows, gpu_run, perf, policy_speed, reproduce
+from bench.paths import ROOT
 
 
 @pytest.mark.slow  # collection, pretraining, 5 + 3 fits and evaluation: minutes on 2 cores
@@ -44,8 +39,6 @@ def test_tiny_call_writes_every_result(tmp_path):
 
 
 def reproduce_methods() -> list[str]:
-    import cpu_rows
-
     return list(cpu_rows.BY_KEY)
 
 
@@ -92,21 +85,45 @@ def test_reproduce_names_a_missing_size_file(tmp_path, capsys):
 
 def test_perf_targets_divide_two_entries_of_one_run():
     rows = [
-        {"method": "mae_diffusion", "size": "cpu", "train_samples_per_s": 100.0},
+        {"method": "mae_diffusion", "size": "cpu", "train_samples_per_s": 300.0},  # both cameras: not used
+        {"method": "mae_diffusion_top", "size": "cpu", "train_samples_per_s": 100.0},
         {"method": "mae_select", "size": "cpu", "train_samples_per_s": 40.0},
         {"method": "mae_select", "size": "paper", "train_samples_per_s": 1.0},
     ]
     t = perf.targets(rows)["mae_select_cost_over_mae_diffusion"]
     assert t["ratio"] == 2.5 and t["bound"] == 2.2 and not t["met"]
+    # The JSON says what each side looks at: one camera a chunk against one fixed camera.
+    assert "one camera" in t["views"]["numerator"] and "one fixed camera (top)" in t["views"]["denominator"]
     row = perf.with_chunk_budget({"chunk_size": 20, "latency_ms_median": 100.0})
     assert row["chunk_duration_ms"] == 400.0 and row["latency_over_chunk_duration"] == 0.25
+
+
+def test_perf_mae_diffusion_denominator_is_a_one_camera_policy():
+    """The 2.2x target's MAE-Diffusion entry, built through the real Lightning CLI as perf builds it,
+    is a policy of one fixed camera (its config's default would be both)."""
+    entry = {e.key: e for e in perf.ENTRIES}["mae_diffusion_top"]
+    model, _ = policy_speed.build(entry.config, True, entry.args)
+    assert list(model.views) == ["top"] and not model.selecting
+    both, _ = policy_speed.build("mae_diffusion", True)
+    assert list(both.views) == ["top", "left"]
+
+
+def test_gpu_speed_args_time_a_fit_through_the_one_builder(tmp_path):
+    """gpu_run's speed fit: the experiment config and the size's overlays through bench/fit.py, then
+    the timing fit's trainer options and the device's, parsed by the real Lightning CLI."""
+    from argparse import Namespace
+
+    a = Namespace(device="cpu", workers=0, precision="32-true", warmup=1, steps=2)
+    args = gpu_run.speed_args(cpu_rows.BY_KEY["dp"], "tiny", tmp_path / "data", tmp_path / "w", a)
+    configs = [args[i + 1] for i, x in enumerate(args) if x == "--config"]
+    assert configs == [str(ROOT / "configs" / "box_in_bin_dp.yaml"), str(ROOT / "configs" / "cpu.yaml")]
+    assert "--trainer.limit_train_batches=4" in args and "--trainer.logger=false" in args
+    assert args[-1] == "--trainer.precision=32-true"  # the method's own overrides come after it: none for dp
 
 
 def test_speed_entries_take_turns_so_their_ratios_share_the_load(monkeypatch):
     """measure_side_by_side runs one step of each entry per round (real models, real steps), so a
     load change during the run falls on every entry; its rows carry each entry's own figures."""
-    import policy_speed
-
     order = []
     step = policy_speed._train_step
 

@@ -33,7 +33,8 @@ def _run(*args: str, check: bool = True) -> subprocess.CompletedProcess:
 
 
 def _evaluate(ckpt: Path, work: Path, out: Path, *extra: str, check: bool = True):
-    return _run(str(PEER_PY), str(PEER / "evaluate.py"), "--checkpoint", str(ckpt), "--task", "phone_on_base",
+    return _run(str(PEER_PY), "-m", "bench", "lerobot_evaluate", "--checkpoint", str(ckpt),
+                "--task", "phone_on_base",
                 "--data", str(work / "data"), "--out", str(out), "--episodes", "1", "--no-progress", *extra,
                 check=check)
 

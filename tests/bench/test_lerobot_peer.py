@@ -30,7 +30,8 @@ def demos(tmp_path_factory):
 
 
 def _peer(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([str(PEER_PY), *args], capture_output=True, text=True, timeout=900,
+    # From the repository root: `-m bench` finds the package there (the peer venv does not install it).
+    return subprocess.run([str(PEER_PY), *args], capture_output=True, text=True, timeout=900, cwd=ROOT,
                           env={"PATH": "/usr/bin:/bin", "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"})
 
 
@@ -40,7 +41,7 @@ def test_lerobot_loads_our_export_and_matches_the_hdf5(demos, tmp_path, codec):
 
     out = export_lerobot(demos, tmp_path / "export", codec=codec, progress=False)
     report = tmp_path / "check.json"
-    run = _peer(str(PEER / "check_export.py"), "--export", str(out), "--hdf5", str(demos),
+    run = _peer("-m", "bench", "lerobot_check_export", "--export", str(out), "--hdf5", str(demos),
                 "--json", str(report))
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     summary = json.loads(report.read_text())
@@ -54,7 +55,7 @@ def test_lerobots_own_writer_output_reads_in_maeselect(demos, tmp_path):
     from maeselect.sim import episode_io
 
     out = tmp_path / "written_by_lerobot"
-    run = _peer(str(PEER / "write_fixture.py"), "--hdf5", str(demos), "--out", str(out), "--episodes", "2")
+    run = _peer("-m", "bench", "lerobot_fixture", "--hdf5", str(demos), "--out", str(out), "--episodes", "2")
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     reader = open_reader(out)
     infos = scan_episodes(reader, ["left", "top"], 2)

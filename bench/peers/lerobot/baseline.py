@@ -10,7 +10,7 @@ camera from ``bench/results/repro_<task>.json``.
 Run with the peer venv, after exporting our demonstrations' training episodes (see
 bench/BENCHMARKS_peers.md for the whole sequence):
 
-    bench/peers/lerobot/.venv/bin/python bench/peers/lerobot/baseline.py --task phone_on_base \\
+    bench/peers/lerobot/.venv/bin/python -m bench lerobot_baseline --task phone_on_base \\
         --data repro/peers/phone_on_base/data --export repro/peers/phone_on_base/lerobot_front_train \\
         --work repro/peers/phone_on_base
 
@@ -26,18 +26,12 @@ import re
 import shlex
 import statistics
 import subprocess
-import sys
 import time
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-ROOT = HERE.parents[2]
-sys.path.insert(0, str(HERE))
-sys.path.insert(0, str(ROOT))
-
-from evaluate import LeRobotPolicy, train_seeds_of  # noqa: E402
-
-from maeselect.eval.report import write_json  # noqa: E402
+from bench.jsonio import atomic_json
+from bench.paths import RESULTS, ROOT
+from bench.peers.lerobot.evaluate import LeRobotPolicy, train_seeds_of
 
 BATCH = 32
 BUDGET_STEPS = 3380  # our phone_on_base rows: 10 epochs x 338 batches of 32 (45 training episodes)
@@ -69,7 +63,7 @@ def training_speed(log: Path) -> dict:
 
 def our_rows(task: str, view: str) -> dict:
     """Our rows of ``task`` on camera ``view`` from bench/results/repro_<task>.json (empty if none)."""
-    path = ROOT / "bench" / "results" / f"repro_{task}.json"
+    path = RESULTS / f"repro_{task}.json"
     if not path.exists():
         return {}
     rows = json.loads(path.read_text())["rows"]
@@ -104,7 +98,7 @@ def versions() -> dict:
     return {"lerobot": version("lerobot"), "torch": torch.__version__, "python": platform.python_version()}
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--task", required=True)
     p.add_argument("--view", default="front", help="the one camera of the export (default front)")
@@ -117,17 +111,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--episodes", type=int, default=50)
     p.add_argument("--seed", type=int, default=100000)
     p.add_argument("--results", default=None, help="default bench/results/lerobot_peer_<task>.json")
-    p.add_argument(
-        "--speed",
-        nargs="*",
-        default=[],
-        help="JSON files of cpu_per_step.py (lerobot_act, lerobot_dp) and ours_speed.py to merge "
-        "into the results under 'speed'",
-    )
-    p.add_argument("--speed-only", action="store_true", help="merge --speed and our rows; train nothing")
     a = p.parse_args(argv)
     work = Path(a.work)
-    results = Path(a.results) if a.results else ROOT / "bench" / "results" / f"lerobot_peer_{a.task}.json"
+    results = Path(a.results) if a.results else RESULTS / f"lerobot_peer_{a.task}.json"
     doc = json.loads(results.read_text()) if results.exists() else {}
     doc.update(
         {
@@ -141,17 +127,8 @@ def main(argv: list[str] | None = None) -> None:
         }
     )
     doc.setdefault("rows", {})
-    for f in a.speed:
-        got = json.loads(Path(f).read_text())
-        for section, prefix in (("cpu_per_step", ""), ("ours_speed", "ours_")):
-            for key, r in got.get(section, {}).items():
-                runs = doc.setdefault("speed", {}).setdefault(prefix + key, [])
-                same = (str(f), r.get("finished"))
-                runs[:] = [x for x in runs if (x.get("source"), x.get("finished")) != same]
-                runs.append({**r, "source": str(f)})
-    if a.speed_only:
-        write_json(results, doc)
-        return
+    # A "speed" section already in the file (CPU seconds a step of both sides, measured once: see
+    # docs/history/one-off-experiments.md) is kept as it is.
     for row in [r.strip() for r in a.rows.split(",") if r.strip()]:
         if row not in ROWS:
             raise SystemExit(f"--rows: unknown row {row!r}; choose from {sorted(ROWS)}")
@@ -171,7 +148,9 @@ def main(argv: list[str] | None = None) -> None:
         out = work / "eval" / f"{row}_{step}"
         eval_cmd = [
             "bench/peers/lerobot/.venv/bin/python",
-            "bench/peers/lerobot/evaluate.py",
+            "-m",
+            "bench",
+            "lerobot_evaluate",
             "--checkpoint",
             str(ckpt),
             "--task",
@@ -212,9 +191,10 @@ def main(argv: list[str] | None = None) -> None:
             "commands": {"train": shlex.join(train_cmd), "evaluate": shlex.join(eval_cmd)},
             "finished": time.strftime("%Y-%m-%d %H:%M:%S"),
         }
-        write_json(results, doc)
+        atomic_json(results, doc, indent=2)
         print(f"{label} ({step} steps): {rep['successes']}/{rep['n_episodes']} {rep['stage_fractions']}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

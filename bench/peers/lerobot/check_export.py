@@ -3,7 +3,7 @@
 Runs in the peer venv (`make peers`):
 
     python cli.py export --format lerobot --data /tmp/bib32 --out /tmp/bib32_lerobot
-    bench/peers/lerobot/.venv/bin/python bench/peers/lerobot/check_export.py \\
+    bench/peers/lerobot/.venv/bin/python -m bench lerobot_check_export \\
         --export /tmp/bib32_lerobot --hdf5 /tmp/bib32 [--json OUT.json]
 
 For every frame LeRobot returns (``dataset[i]``, decoded by LeRobot itself), checks that

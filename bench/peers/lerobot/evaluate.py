@@ -13,9 +13,10 @@ is empty and reads the observation only then, so these are the actions its own r
 Only policies with one observation step are taken (ACT always; our Diffusion Policy row), since a
 maeselect observation is one frame a chunk.
 
-Run with the peer venv (``make peers``):
+Run with the peer venv (``make peers``), from the repository root (so that ``maeselect`` imports from
+the checkout: the peer venv does not install it):
 
-    bench/peers/lerobot/.venv/bin/python bench/peers/lerobot/evaluate.py \\
+    bench/peers/lerobot/.venv/bin/python -m bench lerobot_evaluate \\
         --checkpoint repro/peers/phone_on_base/runs/act/checkpoints/last/pretrained_model \\
         --task phone_on_base --data repro/peers/phone_on_base/data --out eval_out/lerobot_act
 
@@ -29,18 +30,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 from pathlib import Path
 
 import numpy as np
 import torch
 
-ROOT = Path(__file__).resolve().parents[3]
-sys.path.insert(0, str(ROOT))
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from maeselect.contract import Observation, PolicyOutput  # noqa: E402
+from maeselect.contract import Observation, PolicyOutput  # noqa: E402  (after the environment)
 
 IMAGE_PREFIX = "observation.images."
 STATE_KEY = "observation.state"
@@ -144,7 +142,7 @@ def train_seeds_of(data: str | Path | None) -> list[int] | None:
         raise SystemExit(f"--data {data}: cannot read the demonstrations' seeds from {meta} ({e})") from e
 
 
-def main(argv: list[str] | None = None) -> dict:
+def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter
     )
@@ -171,8 +169,8 @@ def main(argv: list[str] | None = None) -> dict:
         f"{policy.method} on {a.task}: {report['successes']}/{report['n_episodes']} "
         f"ci95 {report['ci95']} stages {report['stage_fractions']}"
     )
-    return report
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -3,7 +3,7 @@
 Runs in the peer venv (bench/peers/lerobot/.venv, `make peers`), never in maeselect's:
 
     python cli.py collect --task box_in_bin --episodes 3 --out /tmp/bib32 --image-size 32 --cameras top,left
-    bench/peers/lerobot/.venv/bin/python bench/peers/lerobot/write_fixture.py \\
+    bench/peers/lerobot/.venv/bin/python -m bench lerobot_fixture \\
         --hdf5 /tmp/bib32 --out tests/data/fixtures/lerobot_box_in_bin
 
 It calls ``LeRobotDataset.create``, ``add_frame`` per step, ``save_episode`` per episode and

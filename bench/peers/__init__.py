@@ -1,0 +1,1 @@
+"""Peer baselines: other projects' policies trained and scored on our tasks and seeds."""

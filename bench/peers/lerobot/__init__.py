@@ -1,0 +1,1 @@
+"""The LeRobot peer baseline: LeRobot's ACT and Diffusion Policy beside our rows (its venv: make peers)."""
