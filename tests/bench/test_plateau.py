@@ -4,13 +4,9 @@ from __future__ import annotations
 
 import csv
 import json
-import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "bench"))
-
-import plateau  # noqa: E402
+from bench import plateau
 
 
 def _metrics(path: Path, per_epoch: list[dict[str, float]]) -> None:
@@ -112,8 +108,7 @@ def test_a_size_with_its_own_cameras_is_judged_on_that_pairs_runs(tmp_path):
 def test_perf_copies_the_plateau_target_from_plateau_json(tmp_path):
     """bench/perf.py --copy-only puts plateau.py's verdict into perf.json beside the speed targets,
     and the README's table prints it with the epoch counted from 1; a missing --out is refused."""
-    import perf
-    import report
+    from bench import perf, report
 
     work, results = tmp_path / "repro", tmp_path / "results"
     _metrics(work / "toy" / "runs" / "dp_left" / "version_0" / "metrics.csv",
