@@ -7,8 +7,10 @@ decoder, selector or fixed views). Both tables live here, so the configs cannot 
     python scripts/make_configs.py          # rewrite configs/*.yaml
     python scripts/make_configs.py --check  # exit 1 if any differs
 
-Adding a task: one entry in TASKS (and its file in maeselect/sim/). Adding a decoder: one file in
-maeselect/models/decoders/ and one entry in DECODERS (written to configs/decoders/<name>.yaml).
+Adding a task: one entry in TASKS (and its file in maeselect/sim/); a task of the view-choice suite
+goes in SUITE, which also writes its configs/mae/<task>.yaml (the other tasks' are kept by hand).
+Adding a decoder: one file in maeselect/models/decoders/ and one entry in DECODERS (written to
+configs/decoders/<name>.yaml).
 """
 
 from __future__ import annotations
@@ -28,9 +30,7 @@ TASKS: dict[str, dict] = {
     "insertion": dict(cameras=["top", "front"], chunk=100, epochs=1000),
     "box_in_cabinet": dict(cameras=["top", "left"], chunk=100, epochs=1000),
     "box_in_bin": dict(cameras=["top", "left"], chunk=100, epochs=1000),
-    "box_in_bin_disturbance": dict(
-        cameras=["top", "left"], chunk=100, epochs=1000
-    ),
+    "box_in_bin_disturbance": dict(cameras=["top", "left"], chunk=100, epochs=1000),
     # Not the paper's: box_in_bin with the bin hidden from `left` (maeselect/sim/box_tasks.py).
     "box_in_bin_screen": dict(cameras=["top", "left"], chunk=100, epochs=1000),
     # RLBench tasks (MuJoCo stand-ins, maeselect/sim/rlbench_tasks.py): T = 20, 600 epochs.
@@ -39,6 +39,26 @@ TASKS: dict[str, dict] = {
     "take_umbrella": dict(cameras=["front", "wrist"], chunk=20, epochs=600),
     "unplug_charger": dict(cameras=["top", "wrist"], chunk=20, epochs=600),
 }
+# The view-choice suite (not the paper's; maeselect/sim/view_suite.py): every candidate camera on the
+# arc, chunk 20 as the RLBench tasks (a 200-step episode holds ten chunks to choose for). Its fixed-view
+# configs look from one camera (views): there the fixed camera, not a camera set, is the baseline.
+# Methods: what the headroom rows need (a fixed camera, MAE-Diffusion, the two selectors), not ACT.
+SUITE: dict[str, dict] = {
+    "peek_pick": dict(
+        cameras=["left75", "left30", "right30", "right75"], views=["left30"], chunk=20, epochs=600
+    ),
+    "peek_bin": dict(
+        cameras=["left75", "left30", "right30", "right75"], views=["left30"], chunk=20, epochs=600
+    ),
+    "peek_two_bins": dict(
+        cameras=["left95", "left70", "left45", "left20", "right20", "right45", "right70", "right95"],
+        views=["left45"],
+        chunk=20,
+        epochs=600,
+    ),
+}
+SUITE_METHODS = ("dp", "mae_diffusion", "mae_select", "dp_select")
+TASKS.update(SUITE)
 
 DECODERS: dict[str, dict] = {
     # Diffusion Policy's transformer denoiser sizes; DDPM 100 steps for training, DDIM 10 to sample.
@@ -188,7 +208,7 @@ def experiment(task: str, method: str) -> dict:
         if method == "dp_select":
             model.update(DP_SELECT)
     else:
-        model["views"] = list(t["cameras"])
+        model["views"] = list(t.get("views", t["cameras"]))
         model["lambda2"] = lambda2
     return {
         "seed_everything": 0,
@@ -251,6 +271,75 @@ CPU_OVERLAY = {
 }
 
 
+def mae_experiment(task: str) -> dict:
+    """configs/mae/<task>.yaml of a suite task: MV-MAE pretraining at the paper's values on every
+    candidate camera. ``masked_views`` is V - 1 (the paper's 1 of 2): pretraining removes all views
+    but one, as a robot with one movable camera observes at run time."""
+    t = TASKS[task]
+    views = len(t["cameras"])
+    mvmae = {"num_views": views, "image_size": CROP, **{k: v for k, v in MVMAE_PAPER.items()}}
+    mvmae.update(mlp_ratio=4.0, masked_views=views - 1, target="pixels", loss_on="all")
+    runs = f"runs/mae/{task}"
+    return {
+        "seed_everything": 0,
+        "trainer": {
+            "max_epochs": 100,
+            "log_every_n_steps": 10,
+            "check_val_every_n_epoch": 1,
+            "gradient_clip_val": 1.0,
+            "callbacks": [
+                {
+                    "class_path": "lightning.pytorch.callbacks.ModelCheckpoint",
+                    "init_args": {
+                        "dirpath": runs,
+                        "filename": "mae-{epoch:03d}",
+                        "monitor": "val/loss",
+                        "mode": "min",
+                        "save_top_k": 1,
+                    },
+                },
+                {
+                    "class_path": "lightning.pytorch.callbacks.ModelCheckpoint",
+                    "init_args": {"dirpath": runs, "filename": "last", "every_n_epochs": 1, "save_top_k": 1},
+                },
+                {
+                    "class_path": "lightning.pytorch.callbacks.LearningRateMonitor",
+                    "init_args": {"logging_interval": "step"},
+                },
+            ],
+        },
+        "model": {
+            "class_path": "maeselect.pretrain.MAEPretrainModule",
+            "init_args": {
+                "mae": {"class_path": "maeselect.models.mvmae.MVMAE", "init_args": mvmae},
+                "lr": 1.5e-4,
+                "weight_decay": 0.05,
+                "betas": [0.9, 0.95],
+                "warmup_epochs": 5,
+                "min_lr_ratio": 0.0,
+                "qpos_norm": "minmax",
+                "image_log_every_n_epochs": 5,
+                "image_log_samples": 4,
+            },
+        },
+        "data": {
+            "class_path": "maeselect.data.ChunkDataModule",
+            "init_args": {
+                "data_dir": f"data/{task}",
+                "task": task,
+                "cameras": list(t["cameras"]),
+                "chunk_size": t["chunk"],
+                "image_size": FRAME,
+                "crop_size": CROP,
+                "batch_size": 128,
+                "num_workers": 4,
+                "pairs": False,
+                "episodes": 50,
+            },
+        },
+    }
+
+
 def header(text: str) -> str:
     return "".join(f"# {line}\n" if line else "#\n" for line in text.strip().splitlines())
 
@@ -263,6 +352,8 @@ def files() -> dict[Path, str]:
     out: dict[Path, str] = {}
     for task in TASKS:
         for method, (_, _, _, what) in METHODS.items():
+            if task in SUITE and method not in SUITE_METHODS:
+                continue
             cams = TASKS[task]["cameras"]
             usage = f"python cli.py fit --config configs/{task}_{method}.yaml"
             extra = (
@@ -272,11 +363,27 @@ def files() -> dict[Path, str]:
                     f"\nsingle view (Table 1 columns): add --model.init_args.views [{cams[0]}] or [{cams[1]}]"
                 )
             )
+            if task in SUITE and not METHODS[method][2]:
+                fixed = TASKS[task]["views"]
+                extra = f"\nfixed view {fixed}: another with --model.init_args.views [{cams[0]}]"
             out[CONFIGS / f"{task}_{method}.yaml"] = render(
                 experiment(task, method),
                 f"{what}, task {task}, cameras {cams}. Generated by scripts/make_configs.py: edit there.\n"
                 f"{usage}\nCPU size: add --config configs/cpu.yaml{extra}",
             )
+    for task in SUITE:
+        cams = TASKS[task]["cameras"]
+        out[CONFIGS / "mae" / f"{task}.yaml"] = render(
+            mae_experiment(task),
+            f"MV-MAE pretraining, {task} (the view-choice suite, maeselect/sim/view_suite.py; not one of\n"
+            f"the paper's tasks), its {len(cams)} cameras {cams}.\n"
+            "Paper values (Sec. 3.2, 4.3) but masked_views V - 1: pretraining keeps one whole view, as the\n"
+            "robot observes one at run time (the paper's 1 of 2).\n"
+            "Generated by scripts/make_configs.py: edit there.\n"
+            f"  python cli.py fit --config configs/mae/{task}.yaml  # GPU, paper size\n"
+            f"  python cli.py fit --config configs/mae/{task}.yaml --config configs/mae/cpu.yaml  # CPU\n"
+            f"The checkpoint the joint stage loads: runs/mae/{task}/last.ckpt.",
+        )
     # The design card's example: MAE-Select with the diffusion decoder on insertion, paper scale.
     out[CONFIGS / "act_insertion.yaml"] = render(
         experiment("insertion", "mae_select"),

@@ -262,14 +262,20 @@ def radial_quat(xy: Sequence[float], pitch: float = 0.0) -> np.ndarray:
     return out
 
 
+SUN_DIR = "-0.2 -0.2 -1"
+"""Direction of the scene's directional light (MJCF ``dir``): from above, slightly from the left front."""
+
+
 def tabletop_scene(
-    model: str, cameras: str, objects: str, option: str = "", back_wall: bool = False
+    model: str, cameras: str, objects: str, option: str = "", back_wall: bool = False, sun_dir: str = SUN_DIR
 ) -> str:
     """The whole MJCF of a single-arm tabletop scene: lights, floor, backdrop walls, table, the arm
     (:func:`arm_mjcf`), then the task's ``cameras`` and ``objects`` (MJCF fragments).
 
     ``option`` adds attributes to ``<option>``; ``back_wall`` adds the wall behind the arm base.
     Walls around the table give the side, front and wrist views a background instead of black.
+    ``sun_dir`` turns the directional light: straight down (``"0 0 -1"``) lights the two faces of a
+    wall along x alike, which cameras on both sides of it need to be equally bright.
     """
     parts = arm_mjcf()
     backdrop = 'rgba="0.55 0.57 0.6 1" contype="0" conaffinity="0"'
@@ -288,7 +294,7 @@ def tabletop_scene(
   <default>{parts["default"]}
   </default>
   <worldbody>
-    <light name="sun" directional="true" pos="0.3 0.3 2" dir="-0.2 -0.2 -1" diffuse="0.5 0.5 0.5"
+    <light name="sun" directional="true" pos="0.3 0.3 2" dir="{sun_dir}" diffuse="0.5 0.5 0.5"
            castshadow="false"/>
     <geom name="floor" type="plane" pos="0 0 -0.75" size="3 3 0.1" rgba="0.3 0.3 0.32 1"/>
     <geom name="backdrop_right" type="box" pos="0.25 -0.7 0.3" size="0.9 0.01 0.6" {backdrop}/>

@@ -157,17 +157,26 @@ class BoxTask(Task):
         raise NotImplementedError
 
     def _static_geoms(self) -> list[str]:
-        """MJCF geoms fixed in the world frame (screens, shelves); none by default."""
+        """MJCF elements of the world body beside the container and the cubes (screens, shelves, a
+        second container); none by default."""
         return []
 
     # -- scene ------------------------------------------------------------------------------------
-    def _scene_xml(self) -> str:
+    back_wall = False
+    """Whether the scene has the backdrop behind the arm's base (cameras that look back need it)."""
+    sun_dir = arm_lib.SUN_DIR
+
+    def _cameras_xml(self) -> str:
+        """MJCF of the scene's cameras: ``top`` and ``left`` (the module docstring)."""
         top = arm_lib.lookat_xyaxes(TOP_CAMERA, (TOP_CAMERA[0], TOP_CAMERA[1], 0.0), up=(1, 0, 0))
         left = arm_lib.lookat_xyaxes(LEFT_CAMERA, LEFT_TARGET)
-        cameras = (
+        return (
             f'<camera name="top" pos="{" ".join(map(str, TOP_CAMERA))}" xyaxes="{top}" fovy="45"/>\n    '
             f'<camera name="left" pos="{" ".join(map(str, LEFT_CAMERA))}" xyaxes="{left}" fovy="45"/>'
         )
+
+    def _scene_xml(self) -> str:
+        cameras = self._cameras_xml()
         cubes = [_cube_body("box", BOX_RGBA, (0.27, 0.1))] + [
             _cube_body(f"distractor{i}", DISTRACTOR_RGBA[i % len(DISTRACTOR_RGBA)], (0.3, 0.3 + 0.1 * i))
             for i in range(self.num_distractors)
@@ -178,7 +187,9 @@ class BoxTask(Task):
             + "\n    "
             + "\n    ".join(cubes + self._static_geoms())
         )
-        return arm_lib.tabletop_scene(self.task_id, cameras, objects)
+        return arm_lib.tabletop_scene(
+            self.task_id, cameras, objects, back_wall=self.back_wall, sun_dir=self.sun_dir
+        )
 
     def _build(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
         return arm_lib.compile_scene(self._scene_xml())
@@ -222,8 +233,11 @@ class BoxTask(Task):
         return not (across < 0.09 and -0.17 < along < 0.08)
 
     def _initialize(self, rng: np.random.Generator) -> None:
-        layout = self.sample_layout(rng)
         self.arm.set_qpos(self.data, arm_lib.HOME_QPOS)
+        self._place(self.sample_layout(rng))
+
+    def _place(self, layout: Layout) -> None:
+        """Put the box, the distractors and the container where ``layout`` says."""
         self._set_free(self._box_qadr, layout.box_xy, layout.box_yaw)
         for qadr, (xy, yaw) in zip(self._distractor_qadr, layout.distractors, strict=True):
             self._set_free(qadr, xy, yaw)
@@ -315,7 +329,10 @@ class BoxTask(Task):
 
     def expert_actions(self, seed: int) -> np.ndarray:
         """Joint-space plan (episode_len, 7) for the reset of ``seed``; touches no task state."""
-        wps = self.expert_waypoints(self.sample_layout(np.random.default_rng(seed)))
+        return self._plan(self.expert_waypoints(self.sample_layout(np.random.default_rng(seed))), seed)
+
+    def _plan(self, wps: list[Waypoint], seed: int) -> np.ndarray:
+        """Joint-space plan (episode_len, 7) along the waypoints ``wps`` (of the reset of ``seed``)."""
         poses, grip = [], []
         world = np.empty(4)
         for t in range(self.episode_len):

@@ -14,6 +14,11 @@ TASKS: dict[str, str] = {
     "box_in_bin_disturbance": "maeselect.sim.box_tasks:BoxInBinDisturbanceTask",
     # Not the paper's: a screen hides the bin from `left`, so a camera switch has room (issue 18).
     "box_in_bin_screen": "maeselect.sim.box_tasks:BoxInBinScreenTask",
+    # Not the paper's: the view-choice suite, a divider hides the box or the bin from half the
+    # cameras (maeselect/sim/view_suite.py). peek_pick is the suite's task to tune on, the others judge.
+    "peek_pick": "maeselect.sim.view_suite:PeekPickTask",
+    "peek_bin": "maeselect.sim.view_suite:PeekBinTask",
+    "peek_two_bins": "maeselect.sim.view_suite:PeekTwoBinsTask",
     # The paper's RLBench tasks as MuJoCo stand-ins (maeselect/sim/rlbench_tasks.py).
     "phone_on_base": "maeselect.sim.phone_on_base:PhoneOnBaseTask",
     "pick_up_cup": "maeselect.sim.pick_up_cup:PickUpCupTask",
