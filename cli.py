@@ -7,6 +7,7 @@ Each subcommand lives in its own module; this file only dispatches, importing la
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 
 import maeselect  # noqa: F401  (sets MUJOCO_GL before anything imports mujoco)
@@ -57,12 +58,24 @@ def usage() -> str:
     ]
     for name, (_, what, example) in COMMANDS.items():
         lines += [f"  {name:<9} {what}", f"  {'':<9}   {example}"]
-    lines += ["", "A whole run at a tiny size on the CPU: make demo (about 10 minutes)."]
+    lines += [
+        "",
+        "Errors end in a short message; --traceback (or MAESELECT_TRACEBACK=1) shows the whole traceback.",
+        "A whole run at a tiny size on the CPU: make demo (about 10 minutes).",
+    ]
     return "\n".join(lines)
+
+
+TRACEBACK_FLAG = "--traceback"
+"""Anywhere on the command line: errors raise with their whole traceback (as MAESELECT_TRACEBACK=1)
+instead of ending in a short message."""
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if TRACEBACK_FLAG in argv:
+        argv.remove(TRACEBACK_FLAG)
+        os.environ["MAESELECT_TRACEBACK"] = "1"
     if not argv or argv[0] in ("-h", "--help"):
         print(usage())
         return 0

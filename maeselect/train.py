@@ -59,14 +59,28 @@ class MAESelectCLI(LightningCLI):
         )
         parser.link_arguments("data.init_args.task", "model.init_args.task")
 
+    exit_on_error = True
+    """False (``cli.py``): a bad option raises ArgumentError for :func:`main` to shorten, instead of
+    jsonargparse printing its whole usage."""
+
+    def init_parser(self, **kwargs) -> LightningArgumentParser:
+        return super().init_parser(**{"exit_on_error": self.exit_on_error, **kwargs})
+
     def parse_arguments(self, parser: LightningArgumentParser, args) -> None:
         self._raw_args = list(sys.argv[1:] if args is None else args) if not isinstance(args, dict) else []
-        super().parse_arguments(parser, args)
+        try:
+            super().parse_arguments(parser, args)
+        except argparse.ArgumentError as e:
+            # What main() needs to name the closest valid options.
+            e.maeselect_parsers = getattr(self, "_subcommand_parsers", {}) or {None: parser}
+            e.maeselect_args = self._raw_args
+            raise
         self._explicit = explicit_options(parser, args)
 
     def before_instantiate_classes(self) -> None:
         config = self.config[self.subcommand] if self.subcommand else self.config
         drop_unnamed_selector(config, getattr(self, "_raw_args", []))
+        check_inputs(config)
         infer_from_data(config, self._explicit)
 
     def instantiate_trainer(self, **kwargs) -> L.Trainer:
@@ -115,6 +129,69 @@ def drop_unnamed_selector(config, args: list) -> None:
         if "selector" in arg and ("class_path" in arg or re.match(r"--model\.init_args\.selector(=|$)", arg)):
             return
     config["model.init_args.selector"] = None
+
+
+class MissingInputError(FileNotFoundError):
+    """A file or folder a run reads does not exist; the message names the key and how to make it."""
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _shown(path: Path) -> str:
+    """``path`` relative to the working folder when under it (what a user would type), else absolute."""
+    try:
+        return str(path.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
+def pretraining_command(task: str | None) -> tuple[str, str | None]:
+    """(the command that pretrains ``task``'s MV-MAE, the checkpoint it writes or None if unknown)."""
+    config = ROOT / "configs" / "mae" / f"{task}.yaml"
+    if task is None or not config.is_file():
+        return "python cli.py fit --config configs/mae/<task>.yaml", None
+    writes = None
+    try:
+        for cb in (yaml.safe_load(config.read_text()).get("trainer") or {}).get("callbacks") or []:
+            init = cb.get("init_args") or {}
+            if init.get("filename") == "last" and init.get("dirpath"):
+                writes = f"{init['dirpath']}/last.ckpt"
+    except (OSError, yaml.YAMLError, AttributeError):
+        pass
+    return f"python cli.py fit --config {_shown(config)}", writes
+
+
+def check_inputs(config: Namespace) -> None:
+    """Refuse, before any class is built, the two inputs a fresh clone lacks, with the command that
+    makes each: the MV-MAE checkpoint a policy config names (``model.init_args.mae_ckpt``) and a
+    data folder that does not exist when no task is set to collect it."""
+    mae_ckpt = config.get("model.init_args.mae_ckpt")
+    if isinstance(mae_ckpt, str | os.PathLike) and not Path(mae_ckpt).is_file():
+        task = config.get("data.init_args.task")
+        command, writes = pretraining_command(task)
+        cpu = " --config configs/mae/cpu.yaml" if any(
+            Path(os.fspath(c)).name == "cpu.yaml" for c in config.get("config") or []
+        ) else ""
+        elsewhere = f" (it writes {writes})" if writes and Path(writes) != Path(mae_ckpt) else ""
+        raise MissingInputError(
+            f"MV-MAE checkpoint {mae_ckpt} does not exist (model.init_args.mae_ckpt).\n"
+            f"  pretrain it first:  {command}{cpu}{elsewhere}\n"
+            "  or train a fresh MV-MAE with the policy:  --model.init_args.mae_ckpt=null"
+        )
+    data_dir, task = config.get("data.init_args.data_dir"), config.get("data.init_args.task")
+    if isinstance(data_dir, str | os.PathLike) and task is None and not Path(data_dir).exists():
+        from maeselect.sim import registry
+
+        guess = Path(data_dir).name if Path(data_dir).name in registry.TASKS else "TASK"
+        tasks = "" if guess != "TASK" else f"  (TASK: one of {', '.join(registry.TASKS)})"
+        raise MissingInputError(
+            f"data folder {data_dir} does not exist (data.init_args.data_dir) and no task is set to "
+            "collect it.\n"
+            f"  collect demonstrations:  python cli.py collect --task {guess} --episodes 50 --out {data_dir}"
+            f"{tasks}\n"
+            f"  or let the run collect them:  --data.init_args.task={guess}"
+        )
 
 
 def explicit_options(parser: LightningArgumentParser, args) -> set[str] | None:
@@ -269,10 +346,13 @@ class _HelpFormatter(argparse.RawDescriptionHelpFormatter, DefaultHelpFormatter)
     """jsonargparse's help with the description and examples kept as written."""
 
 
-def build_cli(args: list[str] | None = None, run: bool = True) -> MAESelectCLI:
+def build_cli(args: list[str] | None = None, run: bool = True, exit_on_error: bool = True) -> MAESelectCLI:
     """The project's Lightning CLI (subclass mode, data -> model links, W&B offline default logger,
-    config.yaml overwritten); ``args`` as on the command line, ``run=False`` only instantiates."""
-    return MAESelectCLI(
+    config.yaml overwritten); ``args`` as on the command line, ``run=False`` only instantiates.
+    ``exit_on_error=False`` raises ``argparse.ArgumentError`` on a bad option (what :func:`main` uses)
+    where jsonargparse would print its usage and exit."""
+    cls = MAESelectCLI if exit_on_error else type("MAESelectCLI", (MAESelectCLI,), {"exit_on_error": False})
+    return cls(
         L.LightningModule,
         L.LightningDataModule,
         subclass_mode_model=True,
@@ -298,16 +378,111 @@ def _known_errors() -> tuple[type[BaseException], ...]:
     from maeselect.sim.base import TaskError
     from maeselect.sim.collect import CollectError
 
-    return (OutputDirError, CheckpointError, DatasetError, EpisodeError, TaskError, CollectError)
+    return (MissingInputError, OutputDirError, CheckpointError, DatasetError, EpisodeError, TaskError,
+            CollectError)
+
+
+TRACEBACK_HINT = "(the whole traceback: MAESELECT_TRACEBACK=1 or --traceback)"
+
+
+def _causes(error: BaseException):
+    """``error`` and the exceptions it was raised from or during, outermost first."""
+    seen: set[int] = set()
+    while error is not None and id(error) not in seen:
+        seen.add(id(error))
+        yield error
+        error = error.__cause__ or error.__context__
+
+
+def _class_params(class_path: str) -> list[str]:
+    import inspect
+
+    try:
+        params = inspect.signature(_import(class_path)).parameters.values()
+    except (ImportError, AttributeError, TypeError, ValueError):
+        return []
+    return [p.name for p in params if p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)]
+
+
+def _parser_options(parser) -> list[str]:
+    """Every dotted option of a parser and of the classes it names: ``trainer.max_epochs``, ..."""
+    keys = []
+    for action in getattr(parser, "_actions", []):
+        keys += [o[2:] for o in action.option_strings if o.startswith("--") and not o.endswith(".help")]
+    return keys
+
+
+def option_error(error: BaseException, command: str) -> list[str]:
+    """A bad option as a few lines: the option, the closest valid ones (difflib), where to look.
+
+    Reads jsonargparse's message: ``unrecognized arguments: --a.b`` and ``does not accept option
+    'a.b'`` (a config file's key), or ``Option 'x' is not accepted`` inside a class's arguments
+    (``model.init_args.x``, ``model.init_args.decoder.init_args.x``), whose valid names are that
+    class's parameters. Anything else keeps jsonargparse's first lines.
+    """
+    import difflib
+
+    message = str(error)
+    args = [str(a) for a in getattr(error, "maeselect_args", [])]
+    parsers = getattr(error, "maeselect_parsers", {})
+    parser = parsers.get(command) or next(iter(parsers.values()), None)
+    key, candidates = None, []
+    if m := re.search(r"unrecognized arguments: (.*)", message):
+        key = next((t[2:].split("=")[0] for t in m.group(1).split() if t.startswith("--")), None)
+    elif m := re.search(r"does not accept option '([^']+)'", message):
+        key = m.group(1)
+    elif m := re.search(r"Option '([^']+)' is not accepted", message):
+        groups = re.findall(r'Parser key "([^"]+)"', message)
+        nested = re.search(r"NestedArg\(key='([^']+)'", message)
+        if groups and nested:
+            key = f"{groups[0]}.init_args.{nested.group(1)}"
+        elif groups:
+            key = ".init_args.".join(groups) + f".init_args.{m.group(1)}"
+        classes = re.findall(r"class_path[=\s]'([\w.]+)'", message)
+        if key and classes:
+            scope = key.rsplit(".", 1)[0]
+            candidates = [f"{scope}.{p}" for p in _class_params(classes[-1])]
+    if key is None:
+        lines = [ln for ln in message.splitlines() if ln.strip() and not ln.lstrip().startswith("Given")]
+        return [f"{command}: error: {lines[0].strip() if lines else message}", *lines[1:5], TRACEBACK_HINT]
+    if not candidates and parser is not None:
+        candidates = _parser_options(parser)
+    where = "" if any(a.lstrip("-").split("=")[0] == key for a in args) else " (in a --config file)"
+    # First the options of the same group (a typo in the last part: max_epohcs), compared by that
+    # part alone: the shared prefix would make every option of the group look close.
+    scope, _, last = key.rpartition(".")
+    names = {c.rpartition(".")[2]: c for c in candidates if c.rpartition(".")[0] == scope}
+    close = [names[n] for n in difflib.get_close_matches(last, list(names), n=3, cutoff=0.6)]
+    if not close:  # a typo in the group's name (--trainr.max_epochs)
+        close = difflib.get_close_matches(key, candidates, n=3, cutoff=0.6)
+    lines = [f"{command}: error: unknown option {key}{where}"]
+    if close:
+        lines.append("  did you mean: " + ", ".join(f"--{c}" for c in close) + "?")
+    lines.append(f"  every option: python cli.py {command} --help   {TRACEBACK_HINT}")
+    return lines
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the Lightning CLI; maeselect's bad-input errors print one line (MAESELECT_TRACEBACK=1: all)."""
-    try:
+    """Run the Lightning CLI. A bad option, a missing input and maeselect's own bad-input errors end
+    in a few lines to stderr (exit 1; 2 for a bad option); ``MAESELECT_TRACEBACK=1`` raises instead."""
+    command = (argv or sys.argv[1:] or ["fit"])[0]
+    if os.environ.get("MAESELECT_TRACEBACK") == "1":
         build_cli(None if argv is None or argv == sys.argv[1:] else argv)
-    except _known_errors() as e:
-        if os.environ.get("MAESELECT_TRACEBACK") == "1":
+        return 0
+    try:
+        build_cli(None if argv is None or argv == sys.argv[1:] else argv, exit_on_error=False)
+    except argparse.ArgumentError as e:
+        print("\n".join(option_error(e, command)), file=sys.stderr)
+        return 2
+    except Exception as e:  # noqa: BLE001
+        # jsonargparse wraps what a class raised while being built (ValueError: "Does not validate
+        # against any of the Union subtypes"); the error that says what is wrong is in the chain.
+        known = _known_errors()
+        cause = next((c for c in _causes(e) if isinstance(c, known)), None)
+        if cause is None:
+            cause = next((c for c in _causes(e) if isinstance(c, FileNotFoundError)), None)
+        if cause is None:
             raise
-        print(f"{(argv or sys.argv[1:] or ['fit'])[0]}: error: {e}", file=sys.stderr)
+        print(f"{command}: error: {cause}", file=sys.stderr)
         return 1
     return 0
