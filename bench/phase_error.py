@@ -77,8 +77,8 @@ def measure(
     import torch
     from torch.utils.data import default_collate
     from tqdm import tqdm
-    from view_oracle import heldout_chunks
 
+    from bench.view_oracle import heldout_chunks
     from maeselect.policy_module import seen_camera, to_float
 
     first = next(iter(policies.values())).module
@@ -171,8 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     torch.set_num_threads(a.threads)
-    from filmstrip import labelled
-
+    from bench.filmstrip import labelled
     from maeselect.policy import CheckpointPolicy
 
     specs = [labelled(s) for s in a.ckpt]

@@ -90,9 +90,33 @@ def _path_edits(tree: ast.AST) -> list[int]:
     return bad
 
 
+SIBLINGS = {p.stem for p in BENCH.glob("*.py")} | {p.stem for p in (BENCH / "peers" / "lerobot").glob("*.py")}
+
+
+def _bare_sibling_imports(tree: ast.AST) -> list[int]:
+    """Lines that import a bench module by its bare name (``import cpu_rows``, in a function too):
+    that only worked with bench/ on sys.path; inside the package it is ``bench.<tool>``."""
+    bad = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            bad += [node.lineno for a in node.names if a.name.split(".")[0] in SIBLINGS]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            if node.module.split(".")[0] in SIBLINGS:
+                bad.append(node.lineno)
+    return bad
+
+
+@pytest.mark.parametrize("path", SOURCES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_bench_modules_import_each_other_through_the_package(path):
+    lines = _bare_sibling_imports(ast.parse(path.read_text(), str(path)))
+    assert not lines, f"{path.relative_to(ROOT)}: a bench module imported by its bare name at lines {lines}"
+
+
 def test_the_checker_sees_a_path_edit():
     src = "import sys\nROOT = Path(__file__).resolve().parent\nsys.path.insert(0, 'x')\nprint(sys.argv)\n"
     assert _path_edits(ast.parse(src)) == [2, 3]  # sys.argv is not sys.path
+    nested = "def f():\n    from filmstrip import labelled\n    import json\n    from bench import perf\n"
+    assert _bare_sibling_imports(ast.parse(nested)) == [2]
 
 
 @pytest.mark.parametrize("path", SOURCES, ids=lambda p: str(p.relative_to(ROOT)))

@@ -5,16 +5,11 @@ from __future__ import annotations
 import functools
 import json
 import shutil
-import sys
-from pathlib import Path
 
 import lightning as L
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "bench"))
-
-import image_reliance  # noqa: E402
+from bench import image_reliance
 
 SIZE = 32
 # what the data module links into the model (lightning's CLI does it from the config)

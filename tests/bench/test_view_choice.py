@@ -10,15 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bench import filmstrip, phase_error, selector_rollouts, view_oracle, view_schedule
+
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "bench"))
+
 sys.path.insert(0, str(ROOT / "tests" / "policy"))
 
-import filmstrip  # noqa: E402
-import phase_error  # noqa: E402
-import selector_rollouts  # noqa: E402
-import view_oracle  # noqa: E402
-import view_schedule  # noqa: E402
 from policy_parts import bin_datamodule, bin_module, collect_bin, fit_tiny  # noqa: E402
 
 SIZE = 32
