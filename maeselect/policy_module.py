@@ -57,6 +57,7 @@ every checkpoint; an EMA copy of the weights is kept for evaluation (Diffusion P
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Callable
 
@@ -100,7 +101,7 @@ class PolicyModule(L.LightningModule):
     """Trains an action decoder (and, for MAE-Select, a viewpoint selector) on chunk batches.
 
     Args:
-        decoder: the action decoder (class_path + options).
+        decoder: the action decoder (class_path + options, e.g. ``memory_embedding``: see its docstring).
         observation: ``mae_context`` | ``mae_encoder`` | ``resnet`` (see the table above).
         mae_ckpt: the MV-MAE pretraining checkpoint (MAE observations); null builds a fresh MV-MAE
             from ``mvmae`` options (smoke tests and CPU overlays only: it warns).
@@ -200,12 +201,10 @@ class PolicyModule(L.LightningModule):
             self.cameras, views, selector is not None, phi_views, chunk_t_views,
             {"decoder_per_view": decoder_per_view, "phi_per_view": phi_per_view},
         )
-        # Which cameras' action losses reach phi: (V,) bool. Rebuilt from phi_views on loading.
-        self.register_buffer(
-            "_phi_cameras",
-            torch.tensor([phi_views is None or c in phi_views for c in self.cameras]),
-            persistent=False,
-        )
+        # Which cameras' action losses reach phi: (V,) bool, rebuilt from phi_views on loading; None
+        # (the paper, every camera) spares a test per step.
+        phi_cameras = None if phi_views is None else torch.tensor([c in phi_views for c in self.cameras])
+        self.register_buffer("_phi_cameras", phi_cameras, persistent=False)
         self.register_buffer(
             "view_ids", torch.tensor([self.cameras.index(v) for v in (self.views or [])], dtype=torch.long)
         )
@@ -227,6 +226,9 @@ class PolicyModule(L.LightningModule):
             for _ in (self.cameras if decoder_per_view else [None])
         ]
         self.decoder = PerViewDecoder(heads) if decoder_per_view else heads[0]
+        if any(head.memory_embedding for head in heads):  # where each token of C_t comes from
+            fixed = None if selector else self.view_ids.tolist()
+            self.decoder.set_token_layout(self.observation.token_layout(fixed))
         self.selector = (
             selector(self.observation.out_dim, action_dim, chunk_size, len(self.cameras))
             if selector
@@ -363,10 +365,6 @@ class PolicyModule(L.LightningModule):
             qpos = qpos * ~hidden[:, None]
         return qpos, actions, batch[prefix + "is_pad"].bool(), hidden
 
-    def _phi_cameras_or_none(self) -> torch.Tensor | None:
-        """(V,) bool: the cameras whose action losses reach phi; None (no test per step) for all."""
-        return None if self.hparams.phi_views is None else self._phi_cameras
-
     def _frame_keys(self, batch: ChunkBatch, offset: int, hidden: torch.Tensor) -> torch.Tensor | None:
         """(B,) ids of the frames at ``t + offset``: the context cache's keys (None without a cache)."""
         if getattr(self.observation, "cache", None) is None:
@@ -379,7 +377,7 @@ class PolicyModule(L.LightningModule):
         keys = self._frame_keys(batch, int(self.hparams.chunk_size), hidden)
         return NextChunk.seen_by(
             self.observation, batch["next_images"], qpos, actions, is_pad, keys,
-            self._phi_cameras_or_none(), with_images=self.objective.needs_images,
+            self._phi_cameras, with_images=self.objective.needs_images,
         )
 
     def losses(self, batch: ChunkBatch) -> dict[str, torch.Tensor]:
@@ -407,11 +405,11 @@ class PolicyModule(L.LightningModule):
             v_t = torch.randint(len(self.cameras), (b,), device=raw.device)
             if self.hparams.chunk_t_views == "all":
                 # L_action(t) from every camera (not the paper's); the selector still reads v_t's C_t.
-                every = every_view(self.observation, raw, qpos, keys, self._phi_cameras_or_none())
+                every = every_view(self.observation, raw, qpos, keys, self._phi_cameras)
                 context = every[arange, v_t]
                 out["action"], logs = mean_over_views(self.decoder, every, qpos, actions, is_pad)
             else:
-                context = one_view(self.observation, raw, v_t, qpos, keys, self._phi_cameras_or_none())
+                context = one_view(self.observation, raw, v_t, qpos, keys, self._phi_cameras)
                 out["action"], logs = self.decoder.loss(context, qpos, actions, is_pad, view=v_t)
             nxt = self._next_chunk(batch)
             choice = None
@@ -470,11 +468,7 @@ class PolicyModule(L.LightningModule):
     # -- inference ------------------------------------------------------------------------------------
     def ema_weights(self):
         """Context manager: evaluate with EMA weights (a no-op without EMA)."""
-        if self.ema is None:
-            import contextlib
-
-            return contextlib.nullcontext()
-        return self.ema.average_parameters(self.networks())
+        return contextlib.nullcontext() if self.ema is None else self.ema.average_parameters(self.networks())
 
     @torch.no_grad()
     def act(

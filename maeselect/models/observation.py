@@ -25,7 +25,7 @@ from torch import nn
 from maeselect.checkpoints import read_mvmae_checkpoint
 from maeselect.models.encoders import ResNetEncoder
 from maeselect.models.mvmae import MVMAE
-from maeselect.models.observation_encoder import ObservationEncoder
+from maeselect.models.observation_encoder import ObservationEncoder, TokenLayout
 from maeselect.models.per_view_observation import PerViewObservation
 
 __all__ = [
@@ -161,6 +161,12 @@ class MAEContext(ObservationEncoder):
                 self.cache[wanted[i]] = ctx
         return self._mark(torch.stack([self.cache[key] for key in wanted]).to(views.device), view_ids)
 
+    def token_layout(self, fixed_views: list[int] | None) -> TokenLayout:
+        """Every MV-MAE view's block (view id = the MV-MAE's), observed where the sample's camera maps."""
+        ids = self.mae_ids.tolist()
+        seen = None if fixed_views is None else tuple(ids[v] for v in fixed_views)
+        return TokenLayout(self.mae.num_views, tuple(range(self.mae.num_views)), tuple(ids), seen)
+
     def cache_bytes(self) -> int:
         """RAM held by the context cache (0 without one)."""
         return sum(t.numel() * t.element_size() for t in (self.cache or {}).values())
@@ -190,6 +196,10 @@ class MAEEncoderFeatures(MAEContext):
         with torch.set_grad_enabled(torch.is_grad_enabled() and not self.frozen):
             return self.mae.encode(views, self.mae_ids[view_ids])
 
+    def token_layout(self, fixed_views: list[int] | None) -> TokenLayout:
+        """The seen views' encoder tokens only, one block each (view id = the MV-MAE's)."""
+        return self.seen_views_layout(self.mae.num_views, self.mae_ids.tolist(), fixed_views)
+
 
 class ResNetObservation(ObservationEncoder):
     """A GroupNorm ResNet-18 shared across views (Diffusion Policy / ACT baselines); no L_MAE."""
@@ -214,6 +224,11 @@ class ResNetObservation(ObservationEncoder):
         keys: torch.Tensor | None = None,
     ) -> torch.Tensor:
         return self.encoder(views, view_ids)
+
+    def token_layout(self, fixed_views: list[int] | None) -> TokenLayout:
+        """The seen views' ResNet tokens only, one block each (view id = the camera index)."""
+        n = self.encoder.num_views
+        return self.seen_views_layout(n, list(range(n)), fixed_views)
 
 
 OBSERVATIONS: dict[str, type[ObservationEncoder]] = {

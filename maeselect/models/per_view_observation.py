@@ -31,7 +31,7 @@ import copy
 import torch
 from torch import nn
 
-from maeselect.models.observation_encoder import ObservationEncoder
+from maeselect.models.observation_encoder import ObservationEncoder, TokenLayout
 from maeselect.models.routing import camera_groups, in_batch_order
 
 
@@ -87,6 +87,10 @@ class PerViewObservation(ObservationEncoder):
         return in_batch_order(
             [(rows, self.copies[v](views[rows], view_ids[rows], qpos[rows])) for v, rows in groups], b
         )
+
+    def token_layout(self, fixed_views: list[int] | None) -> TokenLayout:
+        """Every copy's layout is copy 0's (they are copies)."""
+        return self.copies[0].token_layout(fixed_views)
 
     def mae_loss(self, images: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor | None:
         """Sum over copies of L_MAE (Eq. 1), copy v on rows v, v + V, ... of ``images`` (B, V', 3, H, W)."""

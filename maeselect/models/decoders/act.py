@@ -13,6 +13,7 @@ import torch
 from torch import nn
 
 from maeselect.models.decoders.base import ActionDecoder, masked_mean, randn, sinusoidal
+from maeselect.models.decoders.memory import context_memory
 
 
 class ACTDecoder(ActionDecoder):
@@ -20,8 +21,9 @@ class ACTDecoder(ActionDecoder):
 
     Positions: the style encoder adds fixed sin-cos positions to ``[CLS, qpos, actions]``; the memory
     gets learned embeddings marking the latent, the qpos and the context tokens; the context tokens
-    carry their own positions from the encoder (MV-MAE sin-cos + view embeddings, ``ResNetEncoder``
-    view embeddings and 2D sin-cos), so any number N of them works. Unlike DETR/ACT the memory
+    are built by :func:`~maeselect.models.decoders.memory.context_memory`, with ``memory_embedding``
+    also each token's view, position and observed/estimated embedding (without it they carry only
+    what the encoder gave them, so any number N of them works). Unlike DETR/ACT the memory
     positions are added once at the input rather than to the keys of every layer.
 
     Args:
@@ -36,6 +38,9 @@ class ACTDecoder(ActionDecoder):
         latent_dim: size of the style latent z (32).
         kl_weight: weight of the KL term (10).
         norm_first: pre-norm layers; ACT (DETR) uses post-norm, the default here.
+        memory_embedding: add to every context token of the memory its view, its position within
+            that view's patch grid and whether the view was observed or estimated
+            (:mod:`~maeselect.models.decoders.memory`; off by default).
     """
 
     def __init__(
@@ -54,8 +59,11 @@ class ACTDecoder(ActionDecoder):
         latent_dim: int = 32,
         kl_weight: float = 10.0,
         norm_first: bool = False,
+        memory_embedding: bool = False,
     ):
         super().__init__(context_dim, state_dim, action_dim, chunk_size)
+        self.memory_embedding = bool(memory_embedding)
+        self.memory_width = hidden_dim
         if hidden_dim % heads or hidden_dim % 2:
             raise ValueError(f"hidden_dim ({hidden_dim}) must be even and divisible by heads ({heads})")
         if layers < 1:
@@ -109,14 +117,18 @@ class ACTDecoder(ActionDecoder):
         mu, logvar = self.latent_head(out[:, 0]).chunk(2, dim=-1)
         return mu, logvar
 
-    def decode(self, z: torch.Tensor, context: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor:
-        """The chunk (B, T, A) for a latent ``z`` (B, latent_dim), ``context`` (B, N, D), ``qpos`` (B, S)."""
+    def decode(
+        self, z: torch.Tensor, context: torch.Tensor, qpos: torch.Tensor, view: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """The chunk (B, T, A) for a latent ``z`` (B, latent_dim), ``context`` (B, N, D), ``qpos`` (B, S);
+        ``view`` (B,) each sample's camera or None (read by the memory embedding only)."""
+        self.check_memory()
         b = context.shape[0]
         memory = torch.cat(
             [
                 self.latent_in(z)[:, None] + self.memory_pos.weight[0],
                 self.qpos_in(qpos)[:, None] + self.memory_pos.weight[1],
-                self.context_in(context) + self.memory_pos.weight[2],
+                context_memory(self.context_in, self.memory_pos.weight[2], context, self.memory_embed, view),
             ],
             dim=1,
         )
@@ -141,7 +153,7 @@ class ACTDecoder(ActionDecoder):
         self.check_inputs(context, qpos, actions, is_pad)
         mu, logvar = self.posterior(qpos, actions, is_pad)
         z = mu + (0.5 * logvar).exp() * randn(tuple(mu.shape), like=mu, generator=generator)
-        pred = self.decode(z, context, qpos)
+        pred = self.decode(z, context, qpos, view)
         l1 = masked_mean((pred - actions).abs().mean(-1), is_pad, reduction)
         # KL(N(mu, sigma^2) || N(0, 1)) summed over latent dims, averaged over the batch (as ACT).
         kl = (-0.5 * (1 + logvar - mu.pow(2) - logvar.exp())).sum(-1)
@@ -160,4 +172,4 @@ class ACTDecoder(ActionDecoder):
         """The chunk (B, T, A) at z = 0; deterministic, so ``generator`` is accepted and unused."""
         self.check_inputs(context, qpos)
         z = context.new_zeros(context.shape[0], self.latent_dim)
-        return self.decode(z, context, qpos)
+        return self.decode(z, context, qpos, view)

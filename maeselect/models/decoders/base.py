@@ -19,6 +19,8 @@ import math
 import torch
 from torch import nn
 
+from maeselect.models.decoders.memory import MemoryEmbedding, TokenLayout
+
 
 class ActionDecoder(nn.Module, abc.ABC):
     """Base class of the action decoders.
@@ -43,6 +45,27 @@ class ActionDecoder(nn.Module, abc.ABC):
         self.state_dim = state_dim
         self.action_dim = action_dim
         self.chunk_size = chunk_size
+        self.memory_embed: MemoryEmbedding | None = None
+
+    memory_embedding: bool = False
+    """Whether the memory's context tokens carry their view, position and observed/estimated
+    embedding (:mod:`~maeselect.models.decoders.memory`); set by the subclasses' option."""
+    memory_width: int = 0
+    """The decoder width d its memory is built at (subclasses with a memory set it)."""
+
+    def set_token_layout(self, layout: TokenLayout) -> None:
+        """Where each token of C_t comes from; builds the memory embedding with ``memory_embedding``
+        (a no-op without it). Call before training: the embedding's weights are created here."""
+        if self.memory_embedding and (self.memory_embed is None or self.memory_embed.layout != layout):
+            self.memory_embed = MemoryEmbedding(self.memory_width, layout)
+
+    def check_memory(self) -> None:
+        """Raise when ``memory_embedding`` is on but no layout was given."""
+        if self.memory_embedding and self.memory_embed is None:
+            raise ValueError(
+                f"{type(self).__name__}: memory_embedding: true needs the context's token layout "
+                "(set_token_layout(observation.token_layout(...)); the policy module sets it)"
+            )
 
     @abc.abstractmethod
     def loss(

@@ -18,6 +18,7 @@ from diffusers import DDIMScheduler, DDPMScheduler
 from torch import nn
 
 from maeselect.models.decoders.base import ActionDecoder, masked_mean, randn, sinusoidal
+from maeselect.models.decoders.memory import MemoryEmbedding, context_memory
 
 PREDICTION_TYPES = ("epsilon", "sample")
 
@@ -27,9 +28,9 @@ class TransformerDenoiser(nn.Module):
     self-attend and cross-attend to the condition tokens.
 
     The condition (memory) is ``[k token, qpos token, context tokens]``; each kind has a learned type
-    embedding. The context tokens arrive with their own positions (MV-MAE: sin-cos patch and view
-    embeddings; ``ResNetEncoder``: view embeddings and, for feature-map tokens, 2D sin-cos), so no
-    position embedding is added to them here, which is what lets ``N`` be anything.
+    embedding, and the context tokens are built by :func:`~maeselect.models.decoders.memory.context_memory`
+    (with ``memory_embedding``, also each token's view, position and observed/estimated embedding;
+    without it they carry only what the encoder gave them, so ``N`` can be anything).
     The step embedding is also added to every action token, so that each self-attention layer sees the
     noise level directly and not only through cross-attention.
 
@@ -71,10 +72,16 @@ class TransformerDenoiser(nn.Module):
         self.out_norm = nn.LayerNorm(d_model)
         self.head = nn.Linear(d_model, action_dim)
 
-    def condition(self, context: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor:
+    def condition(
+        self,
+        context: torch.Tensor,
+        qpos: torch.Tensor,
+        embed: MemoryEmbedding | None = None,
+        view: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """The step-independent part of the memory: (B, 1 + N, d), computed once per sampled chunk."""
         qpos_tok = self.qpos_in(qpos)[:, None] + self.memory_type.weight[1]
-        ctx = self.context_in(context) + self.memory_type.weight[2]
+        ctx = context_memory(self.context_in, self.memory_type.weight[2], context, embed, view)
         return torch.cat([qpos_tok, ctx], dim=1)
 
     def forward(self, noisy: torch.Tensor, k: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
@@ -116,6 +123,9 @@ class DiffusionDecoder(ActionDecoder):
         clip_sample: clip predicted clean chunks to [-1, 1].
         prediction_type: what the denoiser predicts, ``epsilon`` (the noise, the paper's) or
             ``sample`` (the clean chunk).
+        memory_embedding: add to every context token of the memory its view, its position within
+            that view's patch grid and whether the view was observed or estimated
+            (:mod:`~maeselect.models.decoders.memory`; off by default: the memory is a set).
     """
 
     def __init__(
@@ -134,8 +144,11 @@ class DiffusionDecoder(ActionDecoder):
         beta_schedule: str = "squaredcos_cap_v2",
         clip_sample: bool = True,
         prediction_type: str = "epsilon",
+        memory_embedding: bool = False,
     ):
         super().__init__(context_dim, state_dim, action_dim, chunk_size)
+        self.memory_embedding = bool(memory_embedding)
+        self.memory_width = hidden_dim
         if prediction_type not in PREDICTION_TYPES:
             raise ValueError(
                 f"prediction_type must be one of {', '.join(PREDICTION_TYPES)}; got {prediction_type!r}"
@@ -174,13 +187,14 @@ class DiffusionDecoder(ActionDecoder):
         """MSE to the noise (or, with ``prediction_type: sample``, to the clean chunk) on the non-padded
         steps; see :meth:`ActionDecoder.loss`."""
         self.check_inputs(context, qpos, actions, is_pad)
+        self.check_memory()
         b = actions.shape[0]
         clean = fill_padding(actions, is_pad)
         noise = randn(tuple(clean.shape), like=clean, generator=generator)
         device = generator.device if generator is not None else clean.device
         k = torch.randint(0, self.num_train_steps, (b,), generator=generator, device=device).to(clean.device)
         noisy = self.train_scheduler.add_noise(clean, noise, k)
-        pred = self.denoiser(noisy, k, self.denoiser.condition(context, qpos))
+        pred = self.denoiser(noisy, k, self.denoiser.condition(context, qpos, self.memory_embed, view))
         target = noise if self.prediction_type == "epsilon" else clean
         loss = masked_mean(((pred - target) ** 2).mean(-1), is_pad, reduction)
         return loss, {"mse": loss.detach().mean()}
@@ -199,8 +213,9 @@ class DiffusionDecoder(ActionDecoder):
         ``num_inference_steps`` overrides the configured number of DDIM steps for this call.
         """
         self.check_inputs(context, qpos)
+        self.check_memory()
         b = context.shape[0]
-        cond = self.denoiser.condition(context, qpos)
+        cond = self.denoiser.condition(context, qpos, self.memory_embed, view)
         x = randn((b, self.chunk_size, self.action_dim), like=cond, generator=generator)
         scheduler = self.sample_scheduler
         scheduler.set_timesteps(num_inference_steps or self.num_inference_steps)

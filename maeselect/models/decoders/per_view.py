@@ -23,6 +23,7 @@ import torch
 from torch import nn
 
 from maeselect.models.decoders.base import ActionDecoder
+from maeselect.models.decoders.memory import TokenLayout
 from maeselect.models.routing import camera_groups, in_batch_order
 
 
@@ -48,6 +49,11 @@ class PerViewDecoder(ActionDecoder):
                 )
         self.heads = nn.ModuleList(heads)
 
+    def set_token_layout(self, layout: TokenLayout) -> None:
+        """Every head reads the same context layout."""
+        for head in self.heads:
+            head.set_token_layout(layout)
+
     def _groups(self, view: torch.Tensor | None, b: int) -> list[tuple[int, torch.Tensor | None]]:
         return camera_groups(view, b, len(self.heads), "PerViewDecoder")
 
@@ -66,11 +72,11 @@ class PerViewDecoder(ActionDecoder):
         b = context.shape[0]
         groups = self._groups(view, b)
         if len(groups) == 1:
-            return self.heads[groups[0][0]].loss(context, qpos, actions, is_pad, generator, reduction)
+            return self.heads[groups[0][0]].loss(context, qpos, actions, is_pad, generator, reduction, view)
         parts, logs, weights = [], {}, []
         for v, rows in groups:
             loss, part_logs = self.heads[v].loss(
-                context[rows], qpos[rows], actions[rows], is_pad[rows], generator, reduction
+                context[rows], qpos[rows], actions[rows], is_pad[rows], generator, reduction, view[rows]
             )
             parts.append((rows, loss))
             weights.append((~is_pad[rows]).sum().to(context.dtype))
@@ -95,8 +101,9 @@ class PerViewDecoder(ActionDecoder):
         b = context.shape[0]
         groups = self._groups(view, b)
         if len(groups) == 1:
-            return self.heads[groups[0][0]].sample(context, qpos, generator=generator)
+            return self.heads[groups[0][0]].sample(context, qpos, generator=generator, view=view)
         parts = [
-            (rows, self.heads[v].sample(context[rows], qpos[rows], generator=generator)) for v, rows in groups
+            (rows, self.heads[v].sample(context[rows], qpos[rows], generator=generator, view=view[rows]))
+            for v, rows in groups
         ]
         return in_batch_order(parts, b)
