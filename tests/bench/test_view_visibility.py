@@ -3,16 +3,11 @@
 from __future__ import annotations
 
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "bench"))
-
-import view_visibility  # noqa: E402
+from bench import view_visibility
 
 
 def test_each_camera_sees_what_the_scene_hides_from_it(tmp_path):
