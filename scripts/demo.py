@@ -4,8 +4,10 @@
 2. pretrain the MV-MAE briefly,
 3. train MAE-Select (diffusion decoder) briefly; stage two switches on at half the epochs,
 4. evaluate 10 episodes in closed loop with active view selection,
-5. say what came out and where: the video with the chosen camera framed, views.png, the MV-MAE's
-   reconstructions, the report and the checkpoint.
+5. evaluate the same way the committed policy of demo_policy/ (trained once for about an hour on one
+   core; a policy trained for minutes rarely solves an episode),
+6. say what came out and where, ending on the video (the chosen camera framed) and the picture of
+   the cameras chosen to open.
 
 Every step is the command a user runs at paper scale, plus the CPU overlay and a few flags named
 below; docs/training-and-configs.md ("From the demo to the paper") says what each becomes at paper
@@ -28,8 +30,14 @@ from maeselect.eval.report import format_rate  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "demo_out"
+COMMITTED = ROOT / "demo_policy" / "mae_select_box_in_bin.ckpt"
+"""A MAE-Select policy trained once for about an hour on one core (demo_policy/README.md says how);
+the demo evaluates it beside the one it trains, to end on a policy that solves some episodes."""
+COMMITTED_WHAT = "trained 50 min on one core"
+COMMITTED_EVAL = "eval_committed"
 TASK = os.environ.get("DEMO_TASK", "box_in_bin")
 EPISODES = os.environ.get("DEMO_EPISODES", "10")
+EVAL_EPISODES = os.environ.get("DEMO_EVAL_EPISODES", "10")
 
 
 def run(step: str, args: list[str]) -> None:
@@ -52,34 +60,46 @@ def shown_episode(report: dict) -> dict:
     return max(report["episodes"], key=lambda e: (bool(e["success"]), e["max_reward"], -e["seed"]))
 
 
-def ending(report: dict, policy_ckpt: Path) -> list[str]:
-    """The demo's last lines: the result in one sentence, then what it made and where."""
-    rel = lambda p: p.relative_to(ROOT)  # noqa: E731
-    ep = shown_episode(report)
-    views = ", ".join(f"{cam} {n}" for cam, n in report["view_counts"]["overall"].items())
+def result_line(who: str, report: dict) -> str:
     stages = ", ".join(f"{k} {100 * v:.0f}%" for k, v in report["stage_fractions"].items())
+    views = ", ".join(f"{cam} {n}" for cam, n in report["view_counts"]["overall"].items())
+    return (
+        f"{who}: {report['successes']}/{report['n_episodes']} episodes solved ({format_rate(report)} "
+        f"with its 95% interval); stages reached: {stages}; cameras chosen, chunk by chunk: {views}."
+    )
+
+
+def ending(report: dict, policy_ckpt: Path, committed: dict | None = None) -> list[str]:
+    """The demo's last lines: each policy's result in a sentence, what the demo made, and last the
+    video and the picture to open (of the committed policy when it ran: it solves episodes)."""
+    rel = lambda p: p.relative_to(ROOT)  # noqa: E731
     recon = sorted(
         OUT.glob("runs/maeselect/*/images/reconstruction_epoch*.png"), key=lambda p: p.stat().st_mtime
     )
-    lines = [
-        "",
-        f"MAE-Select on {report['task']}: {report['successes']}/{report['n_episodes']} episodes solved "
-        f"({format_rate(report)} with its 95% interval); stages reached: {stages}.",
-        f"The selector chose, chunk by chunk: {views}.",
+    lines = ["", result_line(f"MAE-Select trained here on {report['task']}", report)]
+    if committed is not None:
+        lines.append(result_line(f"The committed MAE-Select ({rel(COMMITTED)}, {COMMITTED_WHAT})", committed))
+    lines += [
         "A policy trained for minutes on a CPU rarely finishes the task; the paper's sizes are in "
         "the configs (docs/training-and-configs.md).",
         "",
         "what the demo made:",
-        f"  video, chosen camera framed in orange:  {rel(OUT / 'eval' / ep['video'])}"
-        + (" (solved)" if ep["success"] else ""),
-        f"    (one per episode in {rel(OUT / 'eval' / 'videos')}/)",
-        f"  chosen camera over time, all episodes:  {rel(OUT / 'eval' / 'views.png')}",
     ]
     if recon:
-        lines.append(f"  MV-MAE reconstructions:                 {rel(recon[-1])}")
+        lines.append(f"  MV-MAE reconstructions:     {rel(recon[-1])}")
+    lines.append(f"  policy checkpoint:          {rel(policy_ckpt)}")
+    runs = [(OUT / "eval", report)] + ([(OUT / COMMITTED_EVAL, committed)] if committed is not None else [])
+    for folder, _ in runs:
+        lines.append(f"  report, videos, views.png:  {rel(folder / 'eval.json')}, {rel(folder / 'videos')}/")
+    # The episode to open: the best of either evaluation (a solved one when there is one).
+    folder, shown = max(runs, key=lambda r: (shown_episode(r[1])["success"], r[0] != OUT / "eval"))
+    ep = shown_episode(shown)
     lines += [
-        f"  evaluation report:                      {rel(OUT / 'eval' / 'eval.json')}",
-        f"  policy checkpoint:                      {rel(policy_ckpt)}",
+        "",
+        "open these:",
+        f"  video, the chosen camera framed in orange:  {rel(folder / ep['video'])}"
+        + (" (solved)" if ep["success"] else ""),
+        f"  the camera chosen at every step:            {rel(folder / 'views.png')}",
     ]
     return lines
 
@@ -90,7 +110,7 @@ def main() -> int:
     configs = ROOT / "configs"
     # 72 px frames: the CPU overlays crop them to 64 for the networks.
     run(
-        "1/4 collect",
+        "1/5 collect",
         [
             "collect",
             "--task",
@@ -106,7 +126,7 @@ def main() -> int:
         ],
     )
     run(
-        "2/4 pretrain the MV-MAE",
+        "2/5 pretrain the MV-MAE",
         [
             "fit",
             "--config",
@@ -119,7 +139,7 @@ def main() -> int:
     )
     mae_ckpt = OUT / "runs" / "mae" / TASK / "last.ckpt"
     run(
-        "3/4 train MAE-Select",
+        "3/5 train MAE-Select",
         [
             "fit",
             "--config",
@@ -134,12 +154,20 @@ def main() -> int:
     )
     policy_ckpt = newest("runs/maeselect/*/checkpoints/last.ckpt")
     run(
-        "4/4 evaluate",
-        ["eval", "--ckpt_path", str(policy_ckpt), "--episodes", "10", "--out", "eval", "--video"],
+        "4/5 evaluate",
+        ["eval", "--ckpt_path", str(policy_ckpt), "--episodes", EVAL_EPISODES, "--out", "eval", "--video"],
     )
     report = json.loads((OUT / "eval" / "eval.json").read_text())
+    committed = None
+    if TASK == "box_in_bin" and COMMITTED.is_file():
+        run(
+            "5/5 evaluate the committed policy (demo_policy/README.md)",
+            ["eval", "--ckpt_path", str(COMMITTED), "--episodes", EVAL_EPISODES, "--out", COMMITTED_EVAL,
+             "--video"],
+        )  # fmt: skip
+        committed = json.loads((OUT / COMMITTED_EVAL / "eval.json").read_text())
     print(f"\nthe demo took {(time.time() - t0) / 60:.1f} min")
-    for line in ending(report, policy_ckpt):
+    for line in ending(report, policy_ckpt, committed):
         print(line)
     return 0
 
