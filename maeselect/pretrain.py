@@ -63,7 +63,9 @@ class MAEPretrainModule(pl.LightningModule):
             paper) leaves the term out and costs nothing.
         consistency_target: ``"seen"`` (the estimate of each unseen view pulled toward that view's
             tokens when it is seen, detached) or ``"both"`` (the two contexts pulled together, every
-            token; it let C_t ignore the image at weight 0.1): see :meth:`MVMAE.cross_view_distance`.
+            token; it let C_t ignore the image at weight 0.1) or ``"seen_ratio"`` (``"seen"`` over the
+            distance between two samples' seen tokens, so that alike contexts pay nothing): see
+            :meth:`MVMAE.cross_view_distance`.
         consistency_samples: how many samples of each training batch the term is computed on (its
             V extra context passes cost about twice a masked pass each); None: the whole batch.
         image_size, frame_size, chunk_size, task: linked from the data module by ``maeselect.train``

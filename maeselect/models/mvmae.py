@@ -66,7 +66,7 @@ TARGETS = ("pixels", "pixels_norm", "features")
 LOSS_ON = ("masked", "all")
 READOUTS = ("all", "view_mean")
 """Choices of ``context_readout`` (module docstring)."""
-CONSISTENCY_TARGETS = ("seen", "both")
+CONSISTENCY_TARGETS = ("seen", "both", "seen_ratio")
 """Choices of :meth:`MVMAE.cross_view_distance`'s ``target``."""
 
 
@@ -447,6 +447,11 @@ class MVMAE(nn.Module):
         - ``target="both"``: every pair u < v, between the two contexts, every token, no detaching.
           It can be lowered by making C_t ignore the image (measured in issue 45: with weight 0.1 the
           contexts' distance to another episode's image fell to 0.0005 in one epoch).
+        - ``target="seen_ratio"``: the mean of ``"seen"``'s distances divided by the mean distance
+          between the seen blocks of two samples of the batch (each sample against the next one,
+          not detached): the in-batch form of ``bench/view_invariance.py``'s ratio. Making every
+          context alike lowers numerator and denominator together, so it pays nothing (``"seen"`` at
+          weight 0.1 shrank every distance fourfold in one epoch and raised the ratio).
 
         The paper assumes the decoder makes C_t nearly the same whichever camera was seen; pulling this
         down in pretraining is *beyond the paper* (issue 45). A relative distance and not a squared
@@ -467,15 +472,23 @@ class MVMAE(nn.Module):
         ]
         if target == "both":
             pairs = [relative_distance(contexts[a], contexts[c]) for a in range(v) for c in range(a + 1, v)]
-        else:
-            blocks = [c.view(b, v, n, -1) for c in contexts]  # blocks[u][:, w]: view w's tokens, u seen
-            pairs = [
-                relative_distance(blocks[u][:, w], blocks[w][:, w].detach())
-                for u in range(v)
-                for w in range(v)
-                if u != w
-            ]
-        return torch.stack(pairs).mean()
+            return torch.stack(pairs).mean()
+        blocks = [c.view(b, v, n, -1) for c in contexts]  # blocks[u][:, w]: view w's tokens, u seen
+        pairs = [
+            relative_distance(blocks[u][:, w], blocks[w][:, w].detach())
+            for u in range(v)
+            for w in range(v)
+            if u != w
+        ]
+        distance = torch.stack(pairs).mean()
+        if target == "seen":
+            return distance
+        if b < 2:
+            raise ValueError("MVMAE cross-view target 'seen_ratio' needs at least 2 samples a batch")
+        spread = torch.stack(
+            [relative_distance(blocks[w][:, w], blocks[w][:, w].roll(1, dims=0)) for w in range(v)]
+        ).mean()
+        return distance / (spread + 1e-8)
 
     def encode(self, views: torch.Tensor, view_ids: torch.Tensor) -> torch.Tensor:
         """Encoder-only tokens f_phi(o_t^v) (MAE-Encoder ablation).

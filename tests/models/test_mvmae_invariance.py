@@ -96,8 +96,24 @@ def test_cross_view_distance_is_the_contexts_distance_and_training_on_it_lowers_
     one = tiny(num_views=1)
     y, r = frames(one)
     assert one.cross_view_distance(y, r) == 0
-    with pytest.raises(ValueError, match=r"target 'mean' is not one of \('seen', 'both'\)"):
+    with pytest.raises(ValueError, match=r"target 'mean' is not one of \('seen', 'both', 'seen_ratio'\)"):
         model.cross_view_distance(x, q, target="mean")
+
+
+def test_seen_ratio_divides_by_the_spread_between_samples():
+    model = tiny()
+    x, q = frames(model, b=6)
+    n, ids = model.num_patches, torch.zeros(6, 1, dtype=torch.long)
+    top, left = model.context(x[:, :1], ids, q)[:, :n], model.context(x[:, 1:], ids + 1, q)[:, n:]
+    spread = (relative_distance(top, top.roll(1, 0)) + relative_distance(left, left.roll(1, 0))).mean() / 2
+    ratio = model.cross_view_distance(x, q, target="seen_ratio")
+    assert torch.allclose(ratio, model.cross_view_distance(x, q, target="seen") / spread, rtol=1e-5)
+    with pytest.raises(ValueError, match="at least 2 samples"):
+        model.cross_view_distance(x[:1], q[:1], target="seen_ratio")
+    # A batch of one frame repeated has no spread: the term blows up instead of reaching 0, so making
+    # every context alike cannot pay.
+    same = x[:1].expand(6, -1, -1, -1, -1)
+    assert model.cross_view_distance(same, q[:1].expand(6, -1), target="seen_ratio") > 1e3
 
 
 def test_seen_target_detaches_the_seen_views_tokens():
@@ -170,5 +186,7 @@ def test_consistency_options_are_checked():
         MAEPretrainModule(tiny(), consistency_weight=-1.0)
     with pytest.raises(ValueError, match="consistency_samples >= 1"):
         MAEPretrainModule(tiny(), consistency_samples=0)
-    with pytest.raises(ValueError, match=r"consistency_target 'all' is not one of \('seen', 'both'\)"):
+    with pytest.raises(
+        ValueError, match=r"consistency_target 'all' is not one of \('seen', 'both', 'seen_ratio'\)"
+    ):
         MAEPretrainModule(tiny(), consistency_target="all")
