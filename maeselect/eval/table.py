@@ -10,7 +10,14 @@ the best rate of each task is bold.
 
 Each RUN_DIR is an eval.json, a folder holding one, or a folder whose subfolders hold them.
 
+A cell is a method on a task over its training seeds (eval.json's ``train_seed``): several
+trainings of one cell are pooled (:func:`maeselect.eval.stats.pool`) and the cell shows the pooled
+rate and Wilson interval, then the pooled k/N and each seed's k/n. ``--diff ROW_A ROW_B`` adds the
+difference of two cells with its paired bootstrap interval
+(:func:`maeselect.eval.stats.paired_bootstrap_diff`), pairing episodes by evaluation seed.
+
     python cli.py table eval/insertion_* eval/box_in_bin_* --out results.md
+    python cli.py table eval/box_in_bin_* --diff MAE-Select MAE-Diffusion/box_in_bin/left
 """
 
 from __future__ import annotations
