@@ -21,11 +21,10 @@ import textwrap
 from pathlib import Path
 
 from bench.jsonio import read_json
+from bench.paths import RESULTS, ROOT
 from bench.provenance import give_rows_own_settings, row_is_current, stale_note
 from bench.rows import table_titles
 
-ROOT = Path(__file__).resolve().parent.parent
-RESULTS = ROOT / "bench" / "results"
 PEERS = ROOT / "bench" / "BENCHMARKS_peers.md"
 MAX_LINES = int(os.environ.get("BENCH_MAX_LINES", 400))
 STANDING_LINES = 40

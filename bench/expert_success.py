@@ -6,9 +6,9 @@ the view-choice suite it also replays the expert as a camera on the wrong side o
 plan it (see ``measure``): the bound a fixed camera cannot beat there. Writes
 ``bench/results/expert_success.json``; the table is in the README.
 
-    .venv/bin/python bench/expert_success.py                 # all registered tasks, seeds 0..49
-    .venv/bin/python bench/expert_success.py --tasks insertion --seeds 200
-    .venv/bin/python bench/expert_success.py --tasks suite --first-seed 100000 \
+    .venv/bin/python -m bench expert_success                 # all registered tasks, seeds 0..49
+    .venv/bin/python -m bench expert_success --tasks insertion --seeds 200
+    .venv/bin/python -m bench expert_success --tasks suite --first-seed 100000 \
         --out bench/results/expert_success_view_suite.json        # the view-choice suite, held-out seeds
 
 ``--tasks suite`` names the tasks of the view-choice suite (``maeselect.sim.view_suite``); the
@@ -24,10 +24,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from maeselect.eval.report import write_json  # noqa: E402
+from bench.paths import ROOT
+from maeselect.eval.report import write_json
 from maeselect.sim.registry import TASKS, make  # noqa: E402
 from maeselect.sim.view_suite import SUITE  # noqa: E402
 
@@ -84,15 +82,18 @@ def measure(task_id: str, seeds: range) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--tasks", default=",".join(t for t in TASKS if t not in SUITE),
-                   help="comma-separated task ids, or 'suite' for the view-choice suite")
+    p.add_argument(
+        "--tasks",
+        default=",".join(t for t in TASKS if t not in SUITE),
+        help="comma-separated task ids, or 'suite' for the view-choice suite",
+    )
     p.add_argument("--seeds", type=int, default=50)
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--out", default=str(ROOT / "bench" / "results" / "expert_success.json"))
     args = p.parse_args(argv)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     out = {
-        "command": "python bench/expert_success.py " + " ".join(sys.argv[1:] if argv is None else argv),
+        "command": "python -m bench expert_success " + " ".join(sys.argv[1:] if argv is None else argv),
         "seeds": [seeds.start, seeds.stop - 1],
         "tasks": {},
     }

@@ -13,7 +13,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from bench.paths import ROOT
+
 CLI = ROOT / "cli.py"
 
 NO_LOGGER: tuple[str, ...] = ("--trainer.logger=false",)

@@ -70,6 +70,7 @@ import yaml
 from bench import benchmarks
 from bench.fit import csv_logger, fit_command, split_configs
 from bench.jsonio import atomic_json
+from bench.paths import RESULTS, ROOT
 from bench.provenance import (  # noqa: F401  (file_sha256 ... final_states: other tools read them here)
     atomic_copy,
     current_mae,
@@ -92,8 +93,6 @@ from bench.provenance import (  # noqa: F401  (file_sha256 ... final_states: oth
 )
 from bench.rows import FAST, TABLES, Plan, Row, decoder_of, plan, task_cameras, uses_mae  # noqa: F401
 
-ROOT = Path(__file__).resolve().parent.parent
-RESULTS = ROOT / "bench" / "results"
 SIZE_FILE = ROOT / "bench" / "repro_cpu.yaml"
 
 

@@ -17,7 +17,8 @@ from pathlib import Path
 
 import yaml
 
-ROOT = Path(__file__).resolve().parent.parent
+from bench.paths import ROOT
+
 ROWS = ROOT / "bench" / "rows"
 GROUPS = "groups"  # bench/rows/groups.yaml: argument lists, not a table
 FIELDS = ("key", "table", "method", "label", "views", "args", "column", "evals", "each", "twin")

@@ -25,8 +25,8 @@ is, episode by episode (each episode's fraction of that phase's steps with the b
 
 Nothing is trained; it takes about a minute a task.
 
-    .venv/bin/python bench/view_visibility.py       # the box tasks and phone_on_base, every camera
-    .venv/bin/python bench/view_visibility.py --tasks suite --episodes 20   # the view-choice suite
+    .venv/bin/python -m bench view_visibility       # the box tasks and phone_on_base, every camera
+    .venv/bin/python -m bench view_visibility --tasks suite --episodes 20   # the view-choice suite
 
 Writes ``bench/results/view_visibility.json`` and a picture beside it; ``--tasks suite`` (the tasks
 of ``maeselect.sim.view_suite``) writes ``view_visibility_<task>.json`` and its picture per task.
@@ -41,12 +41,10 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-from maeselect.eval.plots import save_figure  # noqa: E402
-from maeselect.eval.report import write_json  # noqa: E402
+from bench.paths import RESULTS
+from maeselect.eval.plots import save_figure
+from maeselect.eval.report import write_json
 
-RESULTS = ROOT / "bench" / "results"
 HELDOUT_SEED = 900_000
 
 BODIES = {
@@ -62,8 +60,14 @@ BODIES = {
 """The (object, goal) bodies of each task this script knows; ``--bodies`` names them for others."""
 
 
-def measure(task_id: str, cameras: list[str] | None, episodes: int, size: int, min_pixels: int,
-            bodies: tuple[str, ...] | None) -> dict:
+def measure(
+    task_id: str,
+    cameras: list[str] | None,
+    episodes: int,
+    size: int,
+    min_pixels: int,
+    bodies: tuple[str, ...] | None,
+) -> dict:
     """Per phase and camera, how often and how much the object and the goal are visible."""
     from tqdm import tqdm
 
@@ -88,8 +92,14 @@ def measure(task_id: str, cameras: list[str] | None, episodes: int, size: int, m
         for seed in tqdm(range(HELDOUT_SEED, HELDOUT_SEED + episodes), desc=task_id, unit="ep"):
             plan = np.asarray(task.expert_actions(seed), dtype=np.float64)
             task.reset(seed)
-            ep = {p: {"steps": 0, "seen": {c: np.zeros(len(bodies)) for c in cameras},
-                      "area": {c: np.zeros(len(bodies)) for c in cameras}} for p in phases}
+            ep = {
+                p: {
+                    "steps": 0,
+                    "seen": {c: np.zeros(len(bodies)) for c in cameras},
+                    "area": {c: np.zeros(len(bodies)) for c in cameras},
+                }
+                for p in phases
+            }
             for action in plan:
                 task.step(action)
                 row = ep[phases[min(int(task.reward()), len(phases) - 1)]]
@@ -101,13 +111,18 @@ def measure(task_id: str, cameras: list[str] | None, episodes: int, size: int, m
             episodes_seen.append(ep)
     finally:
         task.close()
-    return {"cameras": cameras, "bodies": list(bodies), "episodes": episodes,
-            "phases": summarize(episodes_seen, phases, cameras, list(bodies), size),
-            "seconds": round(time.time() - t0, 1)}
+    return {
+        "cameras": cameras,
+        "bodies": list(bodies),
+        "episodes": episodes,
+        "phases": summarize(episodes_seen, phases, cameras, list(bodies), size),
+        "seconds": round(time.time() - t0, 1),
+    }
 
 
-def summarize(per_episode: list[dict], phases: list[str], cameras: list[str], bodies: list[str],
-              size: int) -> dict:
+def summarize(
+    per_episode: list[dict], phases: list[str], cameras: list[str], bodies: list[str], size: int
+) -> dict:
     """The table of :func:`measure` from its per-episode counts: per phase its steps, per camera each
     body's visible fraction and mean area (pooled over the episodes' steps), and ``headroom``."""
     frame = float(size * size)
@@ -121,8 +136,11 @@ def summarize(per_episode: list[dict], phases: list[str], cameras: list[str], bo
         for c in cameras:
             seen = sum(e["seen"][c] for e in eps) / steps
             area = sum(e["area"][c] for e in eps) / steps / frame
-            table[p][c] = {f"{b}_{k}": round(float(v[i]), 4)
-                           for i, b in enumerate(bodies) for k, v in (("visible", seen), ("pixels", area))}
+            table[p][c] = {
+                f"{b}_{k}": round(float(v[i]), 4)
+                for i, b in enumerate(bodies)
+                for k, v in (("visible", seen), ("pixels", area))
+            }
         # (E, C, B): each episode's fraction of this phase's steps with the body visible, per camera
         frac = np.array([[e["seen"][c] / e["steps"] for c in cameras] for e in eps])
         fixed = frac.mean(axis=0)  # (C, B)
@@ -132,8 +150,9 @@ def summarize(per_episode: list[dict], phases: list[str], cameras: list[str], bo
                 "best_fixed": round(float(fixed[:, i].max()), 4),
                 "best_fixed_camera": cameras[int(fixed[:, i].argmax())],
                 "per_episode_best": round(float(frac[:, :, i].max(axis=1).mean()), 4),
-                "episodes_seen": {c: round(float((frac[:, j, i] >= 0.5).mean()), 4)
-                                  for j, c in enumerate(cameras)},
+                "episodes_seen": {
+                    c: round(float((frac[:, j, i] >= 0.5).mean()), 4) for j, c in enumerate(cameras)
+                },
                 "episodes": len(eps),
             }
             for i, b in enumerate(bodies)
@@ -173,21 +192,27 @@ def plot(results: dict, path: Path) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--tasks", default=",".join(t for t in BODIES if not t.startswith("peek_")),
-                    help="comma-separated task ids, or 'suite' for the view-choice suite, one file each")
+    ap.add_argument(
+        "--tasks",
+        default=",".join(t for t in BODIES if not t.startswith("peek_")),
+        help="comma-separated task ids, or 'suite' for the view-choice suite, one file each",
+    )
     ap.add_argument("--cameras", help="comma-separated (default: every camera of each task)")
     ap.add_argument("--bodies", help="object,goal body names (default: known per task)")
     ap.add_argument("--episodes", type=int, default=10, help="held-out expert episodes per task (10)")
     ap.add_argument("--size", type=int, default=64, help="frame size rendered (64, the tables' crop)")
     ap.add_argument("--min-pixels", type=int, default=4, help="pixels that count as visible (4)")
-    ap.add_argument("--out", default=str(RESULTS / "view_visibility.json"),
-                    help="the JSON written; with --tasks suite, the folder gets view_visibility_<task>.json")
+    ap.add_argument(
+        "--out",
+        default=str(RESULTS / "view_visibility.json"),
+        help="the JSON written; with --tasks suite, the folder gets view_visibility_<task>.json",
+    )
     args = ap.parse_args(argv)
     if args.episodes < 1 or args.size < 8 or args.min_pixels < 1:
         raise SystemExit("--episodes and --min-pixels must be at least 1, --size at least 8")
     cameras = args.cameras.split(",") if args.cameras else None
     bodies = tuple(args.bodies.split(",")) if args.bodies else None
-    cmd = "python bench/view_visibility.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    cmd = "python -m bench view_visibility " + " ".join(argv if argv is not None else sys.argv[1:])
     if args.tasks == "suite":
         from maeselect.sim.view_suite import SUITE
 
@@ -196,8 +221,13 @@ def main(argv: list[str] | None = None) -> int:
     else:
         runs = [(args.tasks.split(","), Path(args.out))]
     for tasks, out in runs:
-        results = {"command": cmd.strip(), "size": args.size, "min_pixels": args.min_pixels,
-                   "heldout_seed": HELDOUT_SEED, "tasks": {}}
+        results = {
+            "command": cmd.strip(),
+            "size": args.size,
+            "min_pixels": args.min_pixels,
+            "heldout_seed": HELDOUT_SEED,
+            "tasks": {},
+        }
         for t in tasks:
             results["tasks"][t] = measure(t, cameras, args.episodes, args.size, args.min_pixels, bodies)
             write_json(out, results)  # after every task, so a cut-off run keeps what it measured
@@ -216,8 +246,10 @@ def report(results: dict) -> None:
                 vis = "  ".join(f"{c} {row[c][f'{b}_visible']:.2f}" for c in r["cameras"])
                 h = row["headroom"][b]
                 best = f"best fixed {h['best_fixed']:.2f} ({h['best_fixed_camera']})"
-                print(f"{t:24s} {p:8s} ({row['steps']:4d} steps) {b:9s} visible: {vis} | {best}, "
-                      f"per episode best {h['per_episode_best']:.2f}")
+                print(
+                    f"{t:24s} {p:8s} ({row['steps']:4d} steps) {b:9s} visible: {vis} | {best}, "
+                    f"per episode best {h['per_episode_best']:.2f}"
+                )
 
 
 if __name__ == "__main__":

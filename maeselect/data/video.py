@@ -5,7 +5,7 @@ segment ``[from_timestamp, to_timestamp)`` of one file. :class:`VideoPool` decod
 (seeking to the key frame before it), with one open container per file and process. Frame ``i`` of
 a segment is the decoded frame whose presentation time is nearest ``from_timestamp + i / fps``.
 
-Why PyAV rather than torchcodec: ``bench/decode_speed.py`` measures both where both install; see
+Why PyAV rather than torchcodec: a one-off measurement of both (docs/history/one-off-experiments.md); see
 docs/lerobot.md for the figures. torchcodec needs the system's ffmpeg libraries, PyAV brings its own.
 """
 

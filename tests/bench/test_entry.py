@@ -21,13 +21,7 @@ SOURCES = sorted(p for p in BENCH.rglob("*.py") if ".venv" not in p.parts)
 # Files whose owners have been asked to import bench.paths instead (2026-12-25). A ratchet: a file
 # that no longer edits sys.path or makes its own root must leave this set, so it cannot slip back.
 PENDING = {
-    "bench/benchmarks.py",
-    "bench/expert_success.py",
-    "bench/fit.py",
-    "bench/reproduce.py",
-    "bench/rows.py",
     "bench/view_invariance.py",
-    "bench/view_visibility.py",
 }
 
 

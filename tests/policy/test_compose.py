@@ -83,10 +83,7 @@ def test_compose_refuses_what_does_not_fit(one_camera_ckpts):
 
 
 def test_compose_select_script_writes_the_checkpoint_or_names_the_problem(one_camera_ckpts, tmp_path, capsys):
-    import sys
-
-    sys.path.insert(0, str(ROOT / "bench"))
-    import compose_select
+    from bench import compose_select
 
     top, left = one_camera_ckpts["top"], one_camera_ckpts["left"]
     out = tmp_path / "c.ckpt"
