@@ -39,7 +39,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-RESULTS = Path(__file__).resolve().parent / "results"
+from bench.paths import RESULTS
+
 HELDOUT_SEED = 900_000
 """First seed of the fresh episodes: far from the demonstrations' seeds (0 on) and the evaluation's
 (100000 on)."""
