@@ -80,7 +80,8 @@ def file_sha256(path: Path) -> str:
 def load(mae_ckpt: Path):
     """The MV-MAE of a pretraining checkpoint, its cameras, its qpos normaliser and the frame size
     its data module stored (the MV-MAE's input is the centre crop of it, as at evaluation)."""
-    from maeselect.checkpoints import CheckpointError, load_mvmae
+    from maeselect.checkpoints import CheckpointError
+    from maeselect.models.pretrained import load_mvmae
     from maeselect.normalize import Normalizer
 
     mae, cameras = load_mvmae(mae_ckpt, with_cameras=True)

@@ -80,24 +80,6 @@ def read_mvmae_checkpoint(
     return mvmae_options(ckpt[CHECKPOINT_KEY]["config"]), state, list(cameras) if cameras else None
 
 
-def mvmae_from_config(config: dict):
-    """Deprecated here: :func:`maeselect.models.pretrained.mvmae_from_config`.
-
-    Kept until ``maeselect/pretrain.py`` imports it from there (tests/test_layering.py lists this
-    upward arrow as pending and fails once it is gone, so the shim is then deleted).
-    """
-    from maeselect.models.pretrained import mvmae_from_config as build
-
-    return build(config)
-
-
-def load_mvmae(ckpt_path: str | Path, map_location: str | torch.device = "cpu", with_cameras: bool = False):
-    """Deprecated here: :func:`maeselect.models.pretrained.load_mvmae` (see :func:`mvmae_from_config`)."""
-    from maeselect.models.pretrained import load_mvmae as load
-
-    return load(ckpt_path, map_location=map_location, with_cameras=with_cameras)
-
-
 # -- policy checkpoints ----------------------------------------------------------------------------
 # A policy module is read by its attributes (``hparams``, ``cameras``, ``views``, ``decoder``,
 # ``selector``, ``observation``), not imported: this module sits below it.

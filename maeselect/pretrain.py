@@ -6,7 +6,7 @@ The module owns the loss of Eq. 1 (computed by :class:`~maeselect.models.mvmae.M
 normaliser (built from the data module's ``stats`` in :meth:`MAEPretrainModule.setup` and kept in the
 checkpoint), AdamW with a per-step linear warm-up and cosine decay, and the reconstruction images.
 The joint-training stage rebuilds the MV-MAE from a checkpoint with
-:func:`maeselect.checkpoints.load_mvmae`.
+:func:`maeselect.models.pretrained.load_mvmae`.
 
 Configuration (LightningCLI): the MV-MAE is a nested ``class_path``::
 
@@ -30,8 +30,9 @@ import numpy as np
 import torch
 from torch.optim.lr_scheduler import LambdaLR
 
-from maeselect.checkpoints import CHECKPOINT_KEY, MVMAE_CLASS_PATH, mvmae_from_config
+from maeselect.checkpoints import CHECKPOINT_KEY, MVMAE_CLASS_PATH
 from maeselect.models.mvmae import CONSISTENCY_TARGETS, MVMAE
+from maeselect.models.pretrained import mvmae_from_config
 from maeselect.normalize import MODES, Normalizer
 
 IMAGE_KEY = "val/reconstruction"

@@ -40,12 +40,7 @@ FLOORS: dict[str, int] = {
     "maeselect.train": 5,
 }
 SIDES = {"maeselect.sim": "task", "maeselect.data": "task", "maeselect.models": "method"}
-PENDING: dict[tuple[str, str], str] = {
-    ("maeselect.checkpoints", "maeselect.models.pretrained"): (
-        "checkpoints.load_mvmae / mvmae_from_config forward to the models side until pretrain.py and "
-        "tests/test_pretrain.py import them from maeselect.models.pretrained; then delete the two shims"
-    ),
-}
+PENDING: dict[tuple[str, str], str] = {}
 """Arrows known to be wrong and on their way out: each must still exist (so it cannot go stale)."""
 ORCHESTRATION = ("maeselect.pretrain", "maeselect.policy_module", "maeselect.policy", "maeselect.stage",
                  "maeselect.train", "maeselect.eval")
@@ -143,9 +138,9 @@ def test_no_modules_import_each_other_in_a_circle():
     assert not circles(GRAPH), "import circles: " + "; ".join(" -> ".join(c) for c in circles(GRAPH))
 
 
-@pytest.mark.parametrize("arrow", sorted(PENDING), ids=lambda a: f"{a[0]}->{a[1]}")
-def test_pending_arrows_still_exist(arrow):
-    assert arrow[1] in GRAPH[arrow[0]], f"{arrow} is gone: delete it from PENDING ({PENDING[arrow]})"
+def test_pending_arrows_still_exist():
+    gone = [f"{a} -> {b} ({why})" for (a, b), why in PENDING.items() if b not in GRAPH.get(a, ())]
+    assert not gone, "gone: delete from PENDING: " + "; ".join(gone)
 
 
 def test_the_checks_see_a_circle_an_upward_arrow_and_a_lazy_import(tmp_path):

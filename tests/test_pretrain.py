@@ -19,8 +19,9 @@ import pytest
 import torch
 import yaml
 
-from maeselect.checkpoints import CheckpointError, load_mvmae
+from maeselect.checkpoints import CheckpointError
 from maeselect.models.mvmae import MVMAE
+from maeselect.models.pretrained import load_mvmae
 from maeselect.pretrain import MAEPretrainModule, warmup_cosine
 from maeselect.sim.base import Renderer
 from maeselect.sim.registry import TASKS as REGISTRY
@@ -261,14 +262,20 @@ def test_task_configs_carry_the_paper_values(task, tmp_path):
     from maeselect.sim.registry import task_class
 
     assert data["task"] == task and data["data_dir"] == f"data/{task}"
-    assert data["chunk_size"] == (20 if task in RLBENCH else 100)
+    from maeselect.sim.view_suite import SUITE
+
+    suite = task in SUITE  # the view-choice tasks: short chunks, every camera, all but one masked
+    assert data["chunk_size"] == (20 if task in RLBENCH or suite else 100)
     assert data["cameras"] == list(task_class(task).default_cameras)
     assert raw["trainer"]["callbacks"][0]["init_args"]["dirpath"] == f"runs/mae/{task}"
     built = cli([f"{task}.yaml"], {"trainer.default_root_dir": str(tmp_path)})
     mae, module = built.model.mae, built.model
     assert (mae.image_size, mae.patch_size, mae.encoder_dim, mae.context_dim) == (224, 16, 512, 512)
-    assert (len(mae.blocks), len(mae.decoder_blocks), mae.mask_ratio, mae.masked_views) == (12, 8, 0.9, 1)
-    assert (mae.target, mae.loss_on, mae.num_views) == ("pixels", "all", 2)
+    views = len(data["cameras"])
+    masked = views - 1 if suite else 1
+    sizes = (len(mae.blocks), len(mae.decoder_blocks), mae.mask_ratio, mae.masked_views)
+    assert sizes == (12, 8, 0.9, masked)
+    assert (mae.target, mae.loss_on, mae.num_views) == ("pixels", "all", views if suite else 2)
     assert module.cameras == data["cameras"]  # linked from the data section
     hp = module.hparams
     assert (hp.lr, hp.weight_decay, tuple(hp.betas)) == (1.5e-4, 0.05, (0.9, 0.95)) and hp.warmup_epochs > 0

@@ -152,7 +152,7 @@ class MVMAE(nn.Module):
             state_dim=state_dim, mask_ratio=mask_ratio, masked_views=masked_views, target=target,
             loss_on=loss_on, context_readout=context_readout,
         )  # fmt: skip
-        """Constructor arguments, so a checkpoint can rebuild the module (``checkpoints.load_mvmae``)."""
+        """Constructor arguments, so a checkpoint can rebuild it (``models.pretrained.load_mvmae``)."""
         self._validate()
         self.num_views = num_views
         self.image_size = image_size

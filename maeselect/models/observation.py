@@ -118,6 +118,12 @@ class MAEContext(ObservationEncoder):
                 "(contexts of an MV-MAE that trains change every step)"
             )
         self.mae, mae_cameras = _build_mvmae(cameras, image_size, state_dim, mae_ckpt, mvmae)
+        if mark_visible and self.mae.context_readout != "all":
+            # mark_visible flags whole view blocks; a view_mean context has none to flag.
+            raise ValueError(
+                "model.init_args.mark_visible needs the MV-MAE's context_readout: all, not "
+                f"{self.mae.context_readout!r}"
+            )
         self.mae_cameras = list(mae_cameras)
         self.register_buffer("mae_ids", torch.tensor([mae_cameras.index(c) for c in cameras]))
         self.out_dim = self.mae.context_dim
@@ -163,6 +169,11 @@ class MAEContext(ObservationEncoder):
 
     def token_layout(self, fixed_views: list[int] | None) -> TokenLayout:
         """Every MV-MAE view's block (view id = the MV-MAE's), observed where the sample's camera maps."""
+        if self.mae.context_readout != "all":
+            raise ValueError(
+                "memory_embedding needs the MV-MAE's context_readout: all (one block of tokens per view), "
+                f"not {self.mae.context_readout!r}"
+            )
         ids = self.mae_ids.tolist()
         seen = None if fixed_views is None else tuple(ids[v] for v in fixed_views)
         return TokenLayout(self.mae.num_views, tuple(range(self.mae.num_views)), tuple(ids), seen)

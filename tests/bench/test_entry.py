@@ -18,11 +18,9 @@ from bench.paths import ROOT
 
 BENCH = ROOT / "bench"
 SOURCES = sorted(p for p in BENCH.rglob("*.py") if ".venv" not in p.parts)
-# Files whose owners have been asked to import bench.paths instead (2026-12-25). A ratchet: a file
-# that no longer edits sys.path or makes its own root must leave this set, so it cannot slip back.
-PENDING = {
-    "bench/view_invariance.py",
-}
+# Files allowed to edit sys.path or make their own root: none. A ratchet: a file listed here that no
+# longer does must leave the set, so an allowance cannot go stale.
+PENDING: set[str] = set()
 
 
 def test_help_lists_every_tool_with_one_line():

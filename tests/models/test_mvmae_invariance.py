@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import torch
 
-from maeselect.checkpoints import load_mvmae, mvmae_from_config
 from maeselect.models.mvmae import MVMAE, READOUTS, relative_distance
+from maeselect.models.pretrained import load_mvmae, mvmae_from_config
 from maeselect.pretrain import MAEPretrainModule
 from maeselect.sim.episode_io import Episode, episode_path, write_episode
 
@@ -190,3 +190,17 @@ def test_consistency_options_are_checked():
         ValueError, match=r"consistency_target 'all' is not one of \('seen', 'both', 'seen_ratio'\)"
     ):
         MAEPretrainModule(tiny(), consistency_target="all")
+
+
+def test_options_that_need_one_block_per_view_refuse_the_view_mean_readout():
+    from maeselect.models.observation import build_observation
+
+    mvmae = dict(
+        patch_size=8, embed_dim=32, depth=1, num_heads=2, decoder_embed_dim=32, decoder_depth=1,
+        decoder_num_heads=2, context_readout="view_mean",
+    )  # fmt: skip
+    with pytest.raises(ValueError, match="mark_visible needs the MV-MAE's context_readout: all"):
+        build_observation("mae_context", CAMERAS, 32, 3, mvmae=mvmae, mark_visible=True)
+    observation = build_observation("mae_context", CAMERAS, 32, 3, mvmae=mvmae)
+    with pytest.raises(ValueError, match="memory_embedding needs the MV-MAE's context_readout: all"):
+        observation.token_layout([0])
