@@ -256,11 +256,11 @@ def latest(found: dict[tuple[str, str], dict]) -> str:
     return max((d for d in days if d), default="no rows yet")
 
 
-def standing_md(found: dict[tuple[str, str], dict]) -> list[str]:
-    """The standing text, filled; in a results folder that holds none of the files it quotes (another
-    folder than bench/results, such as a test's), a line that says so instead."""
+def standing_md(found: dict[tuple[str, str], dict], folder: Path = RESULTS) -> list[str]:
+    """The standing text, filled from bench/results; from another results folder (a test's, or one
+    holding none of the files it quotes), a line that says so instead."""
     named = {(m.group(1), m.group(2)) for m in PLACEHOLDER.finditer(STANDING)}
-    if not named & set(found):
+    if folder.resolve() != RESULTS.resolve() or not named & set(found):
         return ["## Where things stand", "", "(Its figures are read from bench/results' own files.)", ""]
     # Filled figures are shorter than their placeholders: each paragraph is wrapped again.
     paragraphs = fill_standing(STANDING, found).strip().split("\n\n")
@@ -298,11 +298,7 @@ def sub_md(folder: str, d: dict) -> list[str]:
         "",
         f"Size file `bench/{d['size_file']}`"
         + (f"; MV-MAE sha256 {mae[:8]}" if mae else "")
-        + (
-            "; every row trained for the whole epochs nearest to the budget at its own time per epoch"
-            if d["size"].get("budget")
-            else ""
-        )
+        + budget_note(d)
         + ". Stages: "
         + " / ".join(next(iter(d["rows"].values()))["stage_fractions"])
         + ".",
@@ -403,7 +399,7 @@ def benchmarks_md(found: dict[tuple[str, str], dict], folder: Path) -> str:
         "task train on the same demonstrations for the same epochs. Per-row run logs: "
         "[bench/results/run_logs.md](bench/results/run_logs.md).",
         "",
-        *standing_md(found),
+        *standing_md(found, folder),
     ]
     for table, title in table_titles().items():
         lines = table_md(table, main)
