@@ -289,5 +289,6 @@ def test_fit_reports_bad_input_in_one_line(tmp_path):
         cwd=tmp_path, capture_output=True, text=True, timeout=300,
     )
     assert rc.returncode == 1, rc.stderr[-2000:]
-    assert "fit: error:" in rc.stderr and "does not exist and no task is configured" in rc.stderr
+    assert "fit: error:" in rc.stderr and "does not exist (data.init_args.data_dir)" in rc.stderr
+    assert "python cli.py collect --task TASK" in rc.stderr  # and names the command that fills it
     assert "Traceback" not in rc.stderr
