@@ -38,6 +38,11 @@ TOY = {
 }
 
 
+# Each trains tiny real rows (20-100 s on 2 cores): variants of the first test's path, run by
+# `make test-all`; `make test` keeps the first test, which trains, evaluates, resumes and reports.
+SLOW = pytest.mark.slow
+
+
 @pytest.fixture
 def toy(tmp_path, monkeypatch):
     size = tmp_path / "size.yaml"
@@ -209,6 +214,28 @@ def test_rows_train_evaluate_resume_and_report(toy, capsys):
     moved["mae"], moved["collect"] = res["mae"], res["collect"]  # back to the first work folder
     path.write_text(json.dumps(moved))
 
+    # Training seeds: seed 0 is the stored run, seed 1 trains beside it; the row pools both, paired
+    # on the same evaluation seeds.
+    seeded = run(toy, "--task", "pick_up_cup", "--rows", "dp_front", "--train-seeds", "0,1")["rows"][
+        "dp_front"
+    ]
+    assert seeded["train_seeds"] == [0, 1] and [p["seed"] for p in seeded["per_seed"]] == [0, 1]
+    zero, one = seeded["per_seed"]
+    assert (zero["successes"], zero["outcomes"]) == (
+        redone["dp_front"]["successes"],
+        redone["dp_front"]["per_seed"][0]["outcomes"],
+    )
+    assert seeded["successes"] == zero["successes"] + one["successes"] and seeded["n_episodes"] == 4
+    assert len(one["outcomes"]) == 2 and (toy / "work" / "pick_up_cup" / "runs" / "dp_front.seed1").is_dir()
+    assert any("--seed_everything=1" in r.get("command", "") for r in seeded["seed_runs"])
+    again = run(toy, "--task", "pick_up_cup", "--rows", "dp_front", "--train-seeds", "0,1")["rows"][
+        "dp_front"
+    ]
+    assert again == seeded  # each seed resumes: nothing trains twice
+    stored = json.loads(path.read_text())
+    stored["rows"]["dp_front"] = redone["dp_front"]  # back to one seed for what follows
+    path.write_text(json.dumps(stored))
+
     # A changed size reruns the rows it touches.
     TOY2 = json.loads(json.dumps(TOY))
     TOY2["eval"]["episodes"] = 3
@@ -246,6 +273,7 @@ def test_rows_train_evaluate_resume_and_report(toy, capsys):
         assert reproduce.row_settings(method, views, TOY3) != reproduce.row_settings(method, views, TOY2)
 
 
+@SLOW
 def test_two_calls_side_by_side_keep_both_rows(toy):
     """Two reproduce calls on one task (other --rows) at once: the second waits while the first
     collects, then both train, and neither's row is lost when the other writes the results file."""
@@ -262,6 +290,7 @@ def test_two_calls_side_by_side_keep_both_rows(toy):
     assert "| Diffusion Policy | " in (toy / "B.md").read_text()
 
 
+@SLOW
 def test_an_interrupted_row_goes_on_from_its_last_epoch(toy, monkeypatch):
     """A row whose fit was cut after its first epoch (the machine went away), then cut again
     before it finished another, resumes from that epoch's last.ckpt on the next call with the
@@ -315,6 +344,7 @@ def test_an_interrupted_row_goes_on_from_its_last_epoch(toy, monkeypatch):
     assert reproduce.resumable(run_dir, row["settings"], mae) is not None
 
 
+@SLOW
 def test_an_interrupted_mvmae_pretraining_goes_on_from_its_last_epoch(toy, monkeypatch):
     """Stage 0 cut after its first epoch, then cut again before another, goes on from that
     epoch's last.ckpt with the same settings and demonstrations, instead of pretraining anew; its
@@ -536,6 +566,7 @@ def test_plan_of_the_selection_and_fast_tables():
     assert f"--model.init_args.selector.init_args.hidden={s['selector']['hidden']}" in args
 
 
+@SLOW
 def test_fast_view_agnostic_row_is_evaluated_on_each_camera(toy, capsys):
     res = run(toy, "--task", "pick_up_cup", "--tables", "fast", "--rows", "f_mae_agnostic")
     r = res["rows"]["f_mae_agnostic"]
@@ -556,6 +587,7 @@ def test_fast_view_agnostic_row_is_evaluated_on_each_camera(toy, capsys):
     assert "## The frozen-MV-MAE fast path" in md and "| One policy for every view [frozen MV-MAE] |" in md
 
 
+@SLOW
 def test_equal_wall_clock_budget_reuses_trains_and_reports(toy):
     """A size file with a wall-clock budget: each row gets the epochs that fit at its own time per
     epoch in the equal-epoch results; a row whose epochs come out the same is reused, not retrained."""
@@ -633,6 +665,7 @@ def test_equal_wall_clock_budget_reuses_trains_and_reports(toy):
         call("dp_front")
 
 
+@SLOW
 def test_a_results_folder_of_another_size_gets_its_own_tables(toy):
     """Rows of another equal-epoch size (here 3 epochs) in a subfolder of the results get their own
     generated tables in BENCHMARKS.md, beside the main ones, so no hand-typed table stands for them."""
@@ -655,6 +688,7 @@ def test_a_results_folder_of_another_size_gets_its_own_tables(toy):
     assert "## pick_up_cup: equal training wall-clock" not in md  # no budget, so no budget table
 
 
+@SLOW
 def test_another_camera_pair_has_its_own_demonstrations_rows_and_results(toy):
     """A size file's ``cameras`` trains every row on that pair, from demonstrations recorded with
     it, in a folder of its own; a results file of another pair is not mixed with it."""
