@@ -40,8 +40,6 @@ FLOORS: dict[str, int] = {
     "maeselect.train": 5,
 }
 SIDES = {"maeselect.sim": "task", "maeselect.data": "task", "maeselect.models": "method"}
-PENDING: dict[tuple[str, str], str] = {}
-"""Arrows known to be wrong and on their way out: each must still exist (so it cannot go stale)."""
 ORCHESTRATION = ("maeselect.pretrain", "maeselect.policy_module", "maeselect.policy", "maeselect.stage",
                  "maeselect.train", "maeselect.eval")
 
@@ -102,8 +100,6 @@ def upward_arrows(graph: dict[str, set[str]]) -> list[str]:
     bad = []
     for module, targets in sorted(graph.items()):
         for target in sorted(targets):
-            if (module, target) in PENDING:
-                continue
             mine, theirs = side_of(module), side_of(target)
             if floor_of(target) > floor_of(module) or (mine and theirs and mine != theirs):
                 bad.append(f"{module} -> {target}")
@@ -111,13 +107,13 @@ def upward_arrows(graph: dict[str, set[str]]) -> list[str]:
 
 
 def circles(graph: dict[str, set[str]]) -> list[list[str]]:
-    """Every circle a depth-first walk of ``graph`` meets (arrows in PENDING left out)."""
+    """Every circle a depth-first walk of ``graph`` meets."""
     state: dict[str, int] = {}  # 1 on the current path, 2 done
     found = []
 
     def visit(node: str, path: list[str]) -> None:
         state[node] = 1
-        for nxt in sorted(t for t in graph.get(node, ()) if (node, t) not in PENDING):
+        for nxt in sorted(graph.get(node, ())):
             if state.get(nxt) == 1:
                 found.append(path[path.index(nxt) :] + [nxt])
             elif nxt not in state:
@@ -136,11 +132,6 @@ def test_every_arrow_runs_down_or_sideways_on_its_floor():
 
 def test_no_modules_import_each_other_in_a_circle():
     assert not circles(GRAPH), "import circles: " + "; ".join(" -> ".join(c) for c in circles(GRAPH))
-
-
-def test_pending_arrows_still_exist():
-    gone = [f"{a} -> {b} ({why})" for (a, b), why in PENDING.items() if b not in GRAPH.get(a, ())]
-    assert not gone, "gone: delete from PENDING: " + "; ".join(gone)
 
 
 def test_the_checks_see_a_circle_an_upward_arrow_and_a_lazy_import(tmp_path):
@@ -172,7 +163,7 @@ def test_policy_module_does_not_import_the_inference_policy():
 
 
 def test_checkpoint_formats_sit_below_everything_that_reads_them():
-    imported = {m for m in GRAPH["maeselect.checkpoints"] if ("maeselect.checkpoints", m) not in PENDING}
+    imported = set(GRAPH["maeselect.checkpoints"])
     assert not imported, f"maeselect/checkpoints.py imports {imported}: it sits below every reader"
     for reader in ("pretrain.py", "policy.py", "policy_module.py", "models/observation.py", "train.py"):
         assert _reaches(imports_of(PACKAGE / reader), ("maeselect.checkpoints",)), reader

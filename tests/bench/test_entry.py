@@ -18,9 +18,6 @@ from bench.paths import ROOT
 
 BENCH = ROOT / "bench"
 SOURCES = sorted(p for p in BENCH.rglob("*.py") if ".venv" not in p.parts)
-# Files allowed to edit sys.path or make their own root: none. A ratchet: a file listed here that no
-# longer does must leave the set, so an allowance cannot go stale.
-PENDING: set[str] = set()
 
 
 def test_help_lists_every_tool_with_one_line():
@@ -117,7 +114,4 @@ def test_no_file_under_bench_edits_sys_path_or_computes_a_root(path):
         return
     name = str(path.relative_to(ROOT))
     lines = _path_edits(ast.parse(path.read_text(), str(path)))
-    if name in PENDING:
-        assert lines, f"{name} no longer edits sys.path or makes a root: take it out of PENDING"
-    else:
-        assert not lines, f"{name}: sys.path or a hand-made root at lines {lines} (import bench.paths)"
+    assert not lines, f"{name}: sys.path or a hand-made root at lines {lines} (import bench.paths)"
