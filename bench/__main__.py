@@ -38,6 +38,7 @@ GROUPS: dict[str, dict[str, str]] = {
         "view_oracle": "bench.view_oracle",
         "view_schedule": "bench.view_schedule",
         "view_visibility": "bench.view_visibility",
+        "headroom": "bench.headroom",
         "view_invariance": "bench.view_invariance",
         "image_reliance": "bench.image_reliance",
         "phase_error": "bench.phase_error",
