@@ -7,7 +7,6 @@
 #   python -m bench reproduce --task peek_pick --tables table1 --rows dp_left75,dp_left30,dp_right30,dp_right75 \
 #       --size bench/repro_cpu_suite.yaml --results bench/results/suite --train-seeds 0,1,2
 base: repro_cpu.yaml
-jobs: 1                   # one row at a time; run another --rows call beside it for a second core
 eval: {episodes: 50, seed: 100000, validation_seed: 200000, validation_episodes: 50}
 per_task:
   peek_pick:
