@@ -24,6 +24,7 @@ from bench.jsonio import read_json
 from bench.paths import RESULTS, ROOT
 from bench.provenance import give_rows_own_settings, row_is_current, stale_note
 from bench.rows import table_titles
+from maeselect.sim.view_suite import SUITE
 
 PEERS = ROOT / "bench" / "BENCHMARKS_peers.md"
 MAX_LINES = int(os.environ.get("BENCH_MAX_LINES", 400))
@@ -350,6 +351,60 @@ def chosen_md(found: dict[tuple[str, str], dict]) -> list[str]:
     return [*out, ""]
 
 
+def headroom_cells(t: dict) -> list[str]:
+    """One suite task's headroom cells from its ``view_choice.json`` entry."""
+    h = t.get("headroom")
+    if not h:
+        return ["-", f"not yet: {t.get('headroom_missing', 'no one-camera rows')}", "", "", ""]
+    gap = h["gap"]
+    lo, hi = gap["ci95"]
+    ceiling = h.get("ceiling")
+    return [
+        ", ".join(map(str, h["train_seeds"])),
+        f"`{h['best_fixed']['row']}` {pct(h['best_fixed'])}",
+        pct(h["oracle"]),
+        f"{100 * gap['diff']:+.0f} [{100 * lo:+.0f}, {100 * hi:+.0f}]"
+        + ("" if h["gap_met"] else f" (below {100 * h['gap_target']:.0f})"),
+        pct(ceiling) if ceiling else "not run",
+    ]
+
+
+def suite_md(suite: list[dict], folder: Path) -> list[str]:
+    """The view-choice suite (issue 46): each task's rows, then the headroom of ``view_choice.json``."""
+    if not suite:
+        return []
+    out = [
+        "## The view-choice suite: where the camera decides",
+        "",
+        "Tasks where a divider hides the box or the bin from half the cameras (`docs/tasks.md`), at the "
+        "CPU size with validation seeds 200000-200049 (`bench/repro_cpu_suite.yaml`). Each row is pooled "
+        "over its training seeds.",
+        "",
+    ]
+    for d in suite:
+        lines = table_md("table1", [d])
+        if lines:
+            out += [f"`{d['task']}`:", "", *lines, ""]
+    path = folder / "view_choice.json"
+    if path.is_file():
+        out += [
+            "Headroom from baselines only (`python -m bench headroom`, `bench/results/view_choice.json`): "
+            "the best one-camera Diffusion Policy chosen on the validation seeds, reported on the test "
+            "seeds; the per-episode oracle (an episode counts when any one-camera policy of the same "
+            "training seed solved it); their difference with the paired bootstrap 95% interval, in points; "
+            "Diffusion Policy on every camera as the ceiling.",
+            "",
+            "| task | role | cameras | training seeds | best fixed camera | per-episode oracle | gap "
+            "| ceiling |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for task, t in read_json(path).items():
+            cells = [f"`{task}`", t["role"], str(len(t["cameras"])), *headroom_cells(t)]
+            out.append("| " + " | ".join(cells) + " |")
+        out.append("")
+    return out
+
+
 def peers_md() -> list[str]:
     """The peers page's summary (its text up to its first subsection) and its command block; the
     whole page, with the speed and the differences, stays in ``bench/BENCHMARKS_peers.md``."""
@@ -389,7 +444,8 @@ def commands_md(found: dict[tuple[str, str], dict]) -> list[str]:
 
 def benchmarks_md(found: dict[tuple[str, str], dict], folder: Path) -> str:
     """The page: ``found`` maps (results subfolder or ``.``, task) to its results JSON."""
-    main = [d for (f, _), d in found.items() if f == "."]
+    main = [d for (f, _), d in found.items() if f == "." and d["task"] not in SUITE]
+    suite = [d for (f, _), d in found.items() if f == "." and d["task"] in SUITE]
     out = [
         "# BENCHMARKS: the paper's comparison at CPU scale",
         "",
@@ -417,6 +473,7 @@ def benchmarks_md(found: dict[tuple[str, str], dict], folder: Path) -> str:
         links = [f"[{alt}]({p})" for alt, name in pics if (p := picture(name, folder)) is not None]
         if links:
             out.append("- " + "; ".join(links))
+    out += suite_md(suite, folder)
     out += ["", "## The same rows at other sizes (results subfolders)", ""]
     for (f, _), d in found.items():
         if f != ".":

@@ -1,4 +1,5 @@
-"""Every config in configs/ parses, instantiates and (one per method) trains with the CPU overlay.
+"""Every config in configs/ parses, instantiates and trains one step with the CPU overlay (in `make test`,
+one per task and per method; in `make test-all`, every one).
 
 Configs are generated (scripts/make_configs.py); the first test fails when they drift from it.
 """
@@ -75,7 +76,43 @@ def _task_of(path: Path) -> str:
     return yaml.safe_load(path.read_text())["data"]["init_args"]["task"]
 
 
-@pytest.mark.parametrize("path", POLICY_CONFIGS, ids=lambda p: p.stem)
+# `make test` trains one config per task and per method (each task's data and cameras, each method's
+# modules); `make test-all` trains every one. The configs are generated from one table
+# (scripts/make_configs.py), so a task's other methods differ from these only in their rows there.
+FAST_CONFIGS = {
+    "act_insertion",  # the design card's command
+    "box_in_bin_mae_select",
+    "box_in_bin_disturbance_dp",
+    "box_in_bin_screen_dp_select",
+    "box_in_cabinet_mae_act",
+    "insertion_mae_diffusion",
+    "peek_pick_mae_diffusion",
+    "peek_bin_dp",
+    "peek_two_bins_mae_select",  # 8 cameras: the MV-MAE and the selector at the suite's widest
+    "phone_on_base_mae_encoder",
+    "pick_up_cup_act",
+    "take_umbrella_dp_select",
+    "unplug_charger_mae_diffusion",
+}
+
+
+def _method_of(path: Path) -> str:
+    task = _task_of(path)
+    return path.stem.removeprefix(task + "_") if path.stem.startswith(task + "_") else path.stem.split("_")[0]
+
+
+def test_the_fast_configs_cover_every_task_and_method():
+    fast = [p for p in POLICY_CONFIGS if p.stem in FAST_CONFIGS]
+    assert len(fast) == len(FAST_CONFIGS), sorted(FAST_CONFIGS - {p.stem for p in fast})
+    assert {_task_of(p) for p in fast} == {_task_of(p) for p in POLICY_CONFIGS}
+    assert {_method_of(p) for p in fast} == {_method_of(p) for p in POLICY_CONFIGS}
+
+
+@pytest.mark.parametrize(
+    "path",
+    [p if p.stem in FAST_CONFIGS else pytest.param(p, marks=pytest.mark.slow) for p in POLICY_CONFIGS],
+    ids=lambda p: p.stem,
+)
 def test_every_config_runs_fast_dev_run(path, task_data, tmp_path, monkeypatch):
     """Each experiment config trains one step with the CPU overlay on data its own task collected."""
     monkeypatch.chdir(tmp_path)

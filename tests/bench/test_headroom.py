@@ -76,3 +76,16 @@ def test_summary_file_names_role_cameras_and_mae_select_difference(tmp_path):
 def test_unknown_task_names_the_suite():
     with pytest.raises(SystemExit, match="peek_pick"):
         headroom.main(["--tasks", "box_in_bin"])
+
+
+def test_benchmarks_page_shows_the_headroom_table(tmp_path):
+    from bench import benchmarks
+
+    rows = two_camera_rows()
+    (tmp_path / "repro_peek_pick.json").write_text(json.dumps({"rows": rows}))
+    headroom.main(["--tasks", "peek_pick", "--results", str(tmp_path)])
+    lines = benchmarks.suite_md([{"task": "peek_pick", "rows": {}, "size": {}, "cameras": []}], tmp_path)
+    (row,) = [line for line in lines if line.startswith("| `peek_pick`")]
+    assert "| tuning | 4 | 0, 1 | `dp_left30` 38% " in row and "(3/8)" in row and "(8/8)" in row
+    assert "+62 [" in row and row.endswith("| not run |")
+    assert benchmarks.suite_md([], tmp_path) == []  # no suite results: no section

@@ -64,7 +64,8 @@ def run(toy: Path, *args: str) -> dict:
     return json.loads((toy / "results" / "repro_pick_up_cup.json").read_text())
 
 
-def test_rows_train_evaluate_resume_and_report(toy, capsys):
+def first_run(toy: Path) -> dict:
+    """Trains, evaluates and reports the toy rows dp_front and mae_select once; their results."""
     res = run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")
     rows = res["rows"]
     assert set(rows) == {"dp_front", "mae_select"} and res["cameras"] == ["front", "wrist"]
@@ -115,7 +116,12 @@ def test_rows_train_evaluate_resume_and_report(toy, capsys):
         assert (one["seed"], one["successes"], one["n_episodes"]) == (0, r["successes"], r["n_episodes"])
         assert len(one["outcomes"]) == 2 and sum(one["outcomes"]) == r["successes"]
     assert len(md.splitlines()) <= benchmarks.MAX_LINES
+    return res
 
+
+def test_rows_train_evaluate_resume_and_report(toy, capsys):
+    res = first_run(toy)
+    rows = res["rows"]
     # Resume: finished rows with the same settings are not run again.
     again = run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")
     assert again["rows"] == rows
@@ -146,6 +152,39 @@ def test_rows_train_evaluate_resume_and_report(toy, capsys):
     assert reproduce.main(["--report", "--benchmarks", str(toy / "B.md")]) == 0
     assert f"(on MV-MAE 00000000, not the task's {mae_sha[:8]})" in logs(toy)
     assert f"sha256 {mae_sha[:8]}." in logs(toy)
+
+    # What each part of the size touches, by digest (the slow test below reruns the rows).
+    TOY2 = json.loads(json.dumps(TOY))
+    TOY2["mae"]["trainer"]["max_epochs"] = 2
+    TOY2["selector"]["depth"] = 2  # and the selector only MAE-Select
+    assert reproduce.row_settings("mae_act", ("front",), TOY2) == reproduce.row_settings(
+        "mae_act", ("front",), TOY2 | {"selector": {}}
+    )
+    assert reproduce.row_settings("mae_select", None, TOY2) != reproduce.row_settings(
+        "mae_select", None, TOY2 | {"selector": {}}
+    )
+    # The diffusion decoder's settings and ResNet touch only the diffusion rows: Table 2 is kept.
+    act = ("--config", "configs/decoders/act.yaml")
+    TOY3 = json.loads(json.dumps(TOY2))
+    TOY3["diffusion"] = {"prediction_type": "epsilon"}
+    TOY3["resnet"]["diffusion"]["spatial"] = "tokens"
+    act_rows = (("act", ("front",), ()), ("mae_act", ("front",), ()), ("mae_select", None, act))
+    for method, views, args in act_rows:
+        same = reproduce.row_settings(method, views, TOY2, args)
+        assert reproduce.row_settings(method, views, TOY3, args) == same
+    for method, views in (("dp", ("front",)), ("mae_diffusion", ("front",)), ("mae_select", None)):
+        assert reproduce.row_settings(method, views, TOY3) != reproduce.row_settings(method, views, TOY2)
+
+
+@SLOW
+def test_flagged_rows_rerun_the_mvmae_travels_seeds_pool_and_a_changed_size_reruns(toy, capsys):
+    res = first_run(toy)
+    rows = res["rows"]
+    path = toy / "results" / "repro_pick_up_cup.json"
+    mae_sha = res["mae"]["ckpt_sha256"]
+    stored = json.loads(path.read_text())
+    stored["rows"]["mae_select"]["mae_ckpt_sha256"] = "0" * 16
+    path.write_text(json.dumps(stored))
     capsys.readouterr()
     rerun = run(toy, "--task", "pick_up_cup", "--rows", "dp_front,mae_select")["rows"]
     assert f"the MV-MAE is now {mae_sha}; run again on it: mae_select\n" in capsys.readouterr().out
@@ -253,24 +292,6 @@ def test_rows_train_evaluate_resume_and_report(toy, capsys):
     fourth = run(toy, "--task", "pick_up_cup", "--rows", "dp_front")
     assert fourth["rows"]["dp_front"] == third["rows"]["dp_front"]
     assert fourth["mae"] == third["mae"]  # nothing to run, so stage 0 was not redone either
-    TOY2["selector"]["depth"] = 2  # and the selector only MAE-Select
-    assert reproduce.row_settings("mae_act", ("front",), TOY2) == reproduce.row_settings(
-        "mae_act", ("front",), TOY2 | {"selector": {}}
-    )
-    assert reproduce.row_settings("mae_select", None, TOY2) != reproduce.row_settings(
-        "mae_select", None, TOY2 | {"selector": {}}
-    )
-    # The diffusion decoder's settings and ResNet touch only the diffusion rows: Table 2 is kept.
-    act = ("--config", "configs/decoders/act.yaml")
-    TOY3 = json.loads(json.dumps(TOY2))
-    TOY3["diffusion"] = {"prediction_type": "epsilon"}
-    TOY3["resnet"]["diffusion"]["spatial"] = "tokens"
-    act_rows = (("act", ("front",), ()), ("mae_act", ("front",), ()), ("mae_select", None, act))
-    for method, views, args in act_rows:
-        same = reproduce.row_settings(method, views, TOY2, args)
-        assert reproduce.row_settings(method, views, TOY3, args) == same
-    for method, views in (("dp", ("front",)), ("mae_diffusion", ("front",)), ("mae_select", None)):
-        assert reproduce.row_settings(method, views, TOY3) != reproduce.row_settings(method, views, TOY2)
 
 
 @SLOW
