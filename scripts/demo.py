@@ -4,8 +4,10 @@
 2. pretrain the MV-MAE briefly,
 3. train MAE-Select (diffusion decoder) briefly; stage two switches on at half the epochs,
 4. evaluate 10 episodes in closed loop with active view selection,
-5. evaluate the same way the committed policy of demo_policy/ (trained once for about an hour on one
-   core; a policy trained for minutes rarely solves an episode),
+5. evaluate the same way the committed policy of demo_policy/: DP-Select on box_in_cabinet, a
+   Diffusion Policy per camera with MAE-Select's viewpoint selector on top, trained once for about
+   an hour on two cores (a policy trained for minutes rarely solves an episode; demo_policy/README.md
+   says why this one is not MAE-Select),
 6. say what came out and where, ending on the video (the chosen camera framed) and the picture of
    the cameras chosen to open.
 
@@ -30,10 +32,12 @@ from maeselect.eval.report import format_rate  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "demo_out"
-COMMITTED = ROOT / "demo_policy" / "mae_select_box_in_bin.ckpt"
-"""A MAE-Select policy trained once for about an hour on one core (demo_policy/README.md says how);
-the demo evaluates it beside the one it trains, to end on a policy that solves some episodes."""
-COMMITTED_WHAT = "trained 50 min on one core"
+COMMITTED = ROOT / "demo_policy" / "dp_select_box_in_cabinet.ckpt"
+"""DP-Select on box_in_cabinet, trained once (demo_policy/README.md says how); the demo evaluates it
+beside the MAE-Select it trains, to end on a policy that solves some episodes and chooses its camera."""
+COMMITTED_WHAT = (
+    "a Diffusion Policy per camera, 16 epochs each, and a selector trained on closed-loop episodes"
+)
 COMMITTED_EVAL = "eval_committed"
 TASK = os.environ.get("DEMO_TASK", "box_in_bin")
 EPISODES = os.environ.get("DEMO_EPISODES", "10")
@@ -78,7 +82,7 @@ def ending(report: dict, policy_ckpt: Path, committed: dict | None = None) -> li
     )
     lines = ["", result_line(f"MAE-Select trained here on {report['task']}", report)]
     if committed is not None:
-        lines.append(result_line(f"The committed MAE-Select ({rel(COMMITTED)}, {COMMITTED_WHAT})", committed))
+        lines.append(result_line(f"The committed DP-Select ({rel(COMMITTED)}: {COMMITTED_WHAT})", committed))
     lines += [
         "A policy trained for minutes on a CPU rarely finishes the task; the paper's sizes are in "
         "the configs (docs/training-and-configs.md).",
@@ -159,13 +163,15 @@ def main() -> int:
     )
     report = json.loads((OUT / "eval" / "eval.json").read_text())
     committed = None
-    if TASK == "box_in_bin" and COMMITTED.is_file():
+    if COMMITTED.is_file():
         run(
             "5/5 evaluate the committed policy (demo_policy/README.md)",
             ["eval", "--ckpt_path", str(COMMITTED), "--episodes", EVAL_EPISODES, "--out", COMMITTED_EVAL,
              "--video"],
         )  # fmt: skip
         committed = json.loads((OUT / COMMITTED_EVAL / "eval.json").read_text())
+    else:
+        print(f"\n(no {COMMITTED.relative_to(ROOT)} here, so no step 5; git checkout restores it)")
     print(f"\nthe demo took {(time.time() - t0) / 60:.1f} min")
     for line in ending(report, policy_ckpt, committed):
         print(line)
