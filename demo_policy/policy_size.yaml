@@ -1,19 +1,16 @@
-# The demo's committed policy (laid over configs/box_in_bin_mae_select.yaml + configs/cpu.yaml):
-# bench/repro_cpu.yaml's policy size for box_in_bin (chunk 20, batch 32, no random crop, state
-# dropout 0.5, the diffusion decoder predicting the clean chunk without dropout, the selector at the
-# MV-MAE's width) and the row mae_select_cf_heads of bench/results/repro_box_in_bin.json (the
-# counterfactual selector objective, one decoder per camera: 17/50 there after 10 epochs), trained
-# 4 epochs instead of 10 (stage two from epoch 2) so that it fits 40 minutes on one loaded thread.
-trainer: {max_epochs: 4, limit_train_batches: null, limit_val_batches: 4, enable_progress_bar: false}
+# The demo's committed policy, each camera's Diffusion Policy (laid over configs/box_in_cabinet_dp.yaml
+# + configs/cpu.yaml): bench/repro_cpu_16ep.yaml's size for box_in_cabinet, the plateau budget of the
+# benchmark, where Diffusion Policy left placed 41/50 in each of two trainings
+# (bench/results/epochs16*/repro_box_in_cabinet.json). Chunk 20, batch 32, no random crop, qpos hidden
+# from half the training samples, the ResNet-18 cut after its second stage (feature-map tokens), the
+# diffusion decoder predicting the clean chunk without dropout.
+trainer: {max_epochs: 16, limit_train_batches: null, limit_val_batches: 4, enable_progress_bar: false}
 model:
   init_args:
     state_dropout: 0.5
-    objective: counterfactual
-    decoder_per_view: true
+    resnet: {out_dim: 64, spatial: tokens, stages: 2}
     decoder:
       init_args: {prediction_type: sample, dropout: 0.0}
-    selector:
-      init_args: {hidden: 64, heads: 4, depth: 2}
 data:
   init_args: {image_size: 72, crop_size: 64, random_crop: false, chunk_size: 20, batch_size: 32, num_workers: 0,
     episodes: 50}
