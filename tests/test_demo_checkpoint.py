@@ -48,4 +48,4 @@ def test_the_record_says_how_it_was_made_and_that_it_solves_episodes():
     quoted = f"{ev['successes']}/{ev['n_episodes']} [{lo:.0%}, {hi:.0%}]"
     assert quoted in (FOLDER / "README.md").read_text(), quoted
     views = made["evaluation"]["view_counts"]["overall"]
-    assert f"{views["left"]} of {sum(views.values())} chunks" in (FOLDER / "README.md").read_text()
+    assert f"{views['left']} of {sum(views.values())} chunks" in (FOLDER / "README.md").read_text()
