@@ -89,3 +89,4 @@ def test_benchmarks_page_shows_the_headroom_table(tmp_path):
     assert "| tuning | 4 | 0, 1 | `dp_left30` 38% " in row and "(3/8)" in row and "(8/8)" in row
     assert "+62 [" in row and row.endswith("| not run |")
     assert benchmarks.suite_md([], tmp_path) == []  # no suite results: no section
+
