@@ -1,7 +1,7 @@
 """Write a trained policy checkpoint as the demo's committed one: what evaluation reads, nothing else.
 
     .venv/bin/python demo_policy/slim.py RUN/checkpoints/last.ckpt [OUT]
-    (OUT defaults to demo_policy/mae_select_box_in_bin.ckpt)
+    (OUT defaults to demo_policy/dp_select_box_in_cabinet.ckpt)
 
 Kept: the weights (EMA included: they are buffers of the module), the hyper-parameters, maeselect's
 policy record (spec, demonstration seeds, MV-MAE architecture) and the epoch; dropped: the optimiser
@@ -22,7 +22,7 @@ import yaml
 
 KEEP = ("state_dict", "hyper_parameters", "maeselect", "epoch", "global_step", "pytorch-lightning_version")
 HERE = Path(__file__).resolve().parent
-DEFAULT_OUT = HERE / "mae_select_box_in_bin.ckpt"
+DEFAULT_OUT = HERE / "dp_select_box_in_cabinet.ckpt"
 
 
 def slim(src: Path, out: Path) -> dict:

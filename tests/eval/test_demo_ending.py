@@ -64,7 +64,7 @@ def test_the_committed_policys_solved_episode_is_the_one_to_open(tiny, tmp_path,
     out = tmp_path / "demo_out"
     monkeypatch.setattr(demo, "ROOT", tmp_path)
     monkeypatch.setattr(demo, "OUT", out)
-    monkeypatch.setattr(demo, "COMMITTED", tmp_path / "demo_policy" / "mae_select_box_in_bin.ckpt")
+    monkeypatch.setattr(demo, "COMMITTED", tmp_path / "demo_policy" / "dp_select_box_in_cabinet.ckpt")
     # The freshly trained policy fails everything (seed 3: the tiny expert stops short); the
     # committed one solves some.
     fresh = evaluate(RuleSelectPolicy(tiny, chunk_size=20), tiny, [3], out / "eval", video=True,
@@ -74,7 +74,7 @@ def test_the_committed_policys_solved_episode_is_the_one_to_open(tiny, tmp_path,
     assert fresh["successes"] == 0 and committed["successes"] == 1
     lines = demo.ending(fresh, _made(out), committed)
     text = "\n".join(lines)
-    assert "0/1 episodes solved" in text and "The committed MAE-Select (demo_policy/" in text
+    assert "0/1 episodes solved" in text and "The committed DP-Select (demo_policy/" in text
     assert "1/2 episodes solved" in text
     video, picture = _paths(lines[-2:])
     assert video == f"demo_out/{demo.COMMITTED_EVAL}/videos/seed_0.mp4" and "(solved)" in lines[-2]
