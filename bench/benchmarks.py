@@ -402,6 +402,11 @@ def suite_md(suite: list[dict], folder: Path) -> list[str]:
             cells = [f"`{task}`", t["role"], str(len(t["cameras"])), *headroom_cells(t)]
             out.append("| " + " | ".join(cells) + " |")
         out.append("")
+        for task, t in read_json(path).items():
+            if by := (t.get("headroom") or {}).get("per_stage"):
+                steps = ", ".join(f"{k} {v['best_fixed']:.0%} → {v['oracle']:.0%}" for k, v in by.items())
+                head = f"`{task}` stage by stage, best fixed camera → oracle (episodes reaching it)"
+                out += [f"{head}: {steps}.", ""]
     return out
 
 

@@ -9,6 +9,8 @@ For each suite task it reads the task's table (``bench/results/repro_<task>.json
 - **per-episode oracle**: for every training seed and test episode, a success when any one-camera
   policy of that training seed solved that episode (the best fixed camera *for that episode*);
 - **ceiling**: Diffusion Policy on every camera at once (``dp_both``), where it ran;
+- **per stage** (where recorded): how far the best fixed camera and the oracle bring the episodes,
+  stage by stage (reached, grasped, ...), which shows where the headroom is made and lost;
 - **gap**: oracle minus best fixed camera, with the paired bootstrap 95% interval of
   :func:`maeselect.eval.stats.paired_bootstrap_diff` (training seeds resampled per row, test episodes
   shared);
@@ -54,6 +56,29 @@ def oracle_row(fixed: dict[str, dict]) -> dict[int, list[bool]]:
     per_row = [outcomes(r) for r in fixed.values()]
     seeds = sorted(set.intersection(*(set(o) for o in per_row)))
     return {s: [any(col) for col in zip(*(o[s] for o in per_row), strict=True)] for s in seeds}
+
+
+def stages(row: dict) -> dict[int, list[int]]:
+    """Training seed -> each test episode's highest stage reached (0: none), where recorded."""
+    return {e["seed"]: e["stages"] for e in row.get("per_seed") or [] if e.get("stages") is not None}
+
+
+def per_stage(fixed: dict[str, dict], best: str, names: list[str]) -> dict | None:
+    """For each stage, the share of test episodes the best fixed camera brought that far, and the
+    share any one-camera policy of the same training seed did (the oracle, stage by stage): where
+    the headroom is made and where it is lost. None unless every row recorded its stages."""
+    recorded = [stages(r) for r in fixed.values()]
+    seeds = sorted(set.intersection(*(set(s) for s in recorded)))
+    if not seeds or any(set(s) != set(seeds) for s in recorded):
+        return None
+    best_stages = stages(fixed[best])
+    out = {}
+    for k, name in enumerate(names, start=1):
+        n = sum(len(best_stages[s]) for s in seeds)
+        got = sum(v >= k for s in seeds for v in best_stages[s])
+        any_k = sum(max(col) >= k for s in seeds for col in zip(*(r[s] for r in recorded), strict=True))
+        out[name] = {"best_fixed": got / n, "oracle": any_k / n}
+    return out
 
 
 def rate(row: dict[int, list[bool]]) -> dict:
@@ -102,6 +127,8 @@ def headroom(rows: dict) -> tuple[dict | None, str | None]:
         "gap_target": GAP_TARGET,
     }  # fmt: skip
     out["gap_met"] = out["gap"]["diff"] >= GAP_TARGET
+    if (by_stage := per_stage(fixed, best, list(fixed[best].get("stage_fractions") or {}))) is not None:
+        out["per_stage"] = by_stage
     if (ceiling := rows.get("dp_both")) and outcomes(ceiling):
         out["ceiling"] = {"row": "dp_both", **rate(outcomes(ceiling))}
     return out, None

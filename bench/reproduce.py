@@ -582,6 +582,19 @@ def episode_outcomes(eval_dir: Path) -> list[bool] | None:
     return [episodes[k] for k in sorted(episodes)]
 
 
+def episode_stages(eval_dir: Path) -> list[int] | None:
+    """Each evaluated episode's highest stage reached (``max_reward``: 0 none, k the k-th of the
+    task's stages), in seed order, from ``eval_dir/episodes.jsonl``; None where it is not there."""
+    from maeselect.eval.rollout import EPISODES_FILE
+
+    path = eval_dir / EPISODES_FILE
+    if not path.exists():
+        return None
+    records = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    episodes = {int(r["seed"]): int(r["max_reward"]) for r in records if "seed" in r and "max_reward" in r}
+    return [episodes[k] for k in sorted(episodes)]
+
+
 def evaluate(
     ckpt: Path, out: Path, log: Path, work: Path, threads: int, episodes: int, seed: int, ev: dict, view=None
 ) -> tuple[dict, float]:
@@ -611,7 +624,7 @@ def evaluate(
         threads,
     )
     report = json.loads((out / "eval.json").read_text())
-    return {**report, "outcomes": episode_outcomes(out)}, wall
+    return {**report, "outcomes": episode_outcomes(out), "stages": episode_stages(out)}, wall
 
 
 def validation_seeds(s: dict) -> tuple[int, int] | None:
@@ -699,6 +712,7 @@ def run_row(
         "seed": seed_of(row, seed),
         **summary(report),
         "outcomes": report["outcomes"],
+        "stages": report["stages"],
         "view_counts": {"overall": vc["overall"], "per_stage": vc.get("per_stage")},
         "train_wall_s": round(train_s, 1),
         "eval_wall_s": round(eval_s, 1),
@@ -718,6 +732,7 @@ def run_row(
                 "validation": {
                     **summary(validation),
                     "outcomes": validation["outcomes"],
+                    "stages": validation["stages"],
                     "eval_seeds": [val[0], val[0] + val[1] - 1],
                 }
             }
@@ -759,7 +774,7 @@ def seed_runs(r: dict) -> list[dict]:
     one = (r.get("per_seed") or [{}])[0]
     # Trained once, its pooled figures are its own.
     rest = {k: v for k, v in r.items() if k not in ("train_seeds", "per_seed")}
-    return [{**rest, "seed": one.get("seed", 0), "outcomes": one.get("outcomes")}]
+    return [{**rest, "seed": one.get("seed", 0), **{k: one.get(k) for k in ("outcomes", "stages")}}]
 
 
 def pooled(runs: list[dict]) -> dict:
@@ -767,7 +782,9 @@ def pooled(runs: list[dict]) -> dict:
     over every episode of every seed."""
     from maeselect.eval.stats import pool
 
-    out = pool([{**{k: run[k] for k in ("seed", "successes", "n_episodes")}, "outcomes": run.get("outcomes")}
+    # Each episode's highest stage rides along where the run recorded it (rows before it did not).
+    out = pool([{**{k: run[k] for k in ("seed", "successes", "n_episodes")}, "outcomes": run.get("outcomes"),
+                 **({"stages": run["stages"]} if run.get("stages") is not None else {})}
                 for run in runs])  # fmt: skip
     n = sum(run["n_episodes"] for run in runs)
     stages = runs[0]["stage_fractions"]
@@ -787,7 +804,7 @@ def merge_seed(old: dict | None, res: dict) -> dict:
     runs = {run["seed"]: run for run in (seed_runs(old) if same else [])}
     runs[res["seed"]] = res
     ordered = [runs[k] for k in sorted(runs)]
-    out = {k: v for k, v in ordered[0].items() if k not in ("seed", "outcomes")}
+    out = {k: v for k, v in ordered[0].items() if k not in ("seed", "outcomes", "stages")}
     out.update(pooled(ordered))
     if ordered[0].get("view_evals"):
         out["view_evals"] = {

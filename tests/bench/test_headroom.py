@@ -90,3 +90,17 @@ def test_benchmarks_page_shows_the_headroom_table(tmp_path):
     assert "+62 [" in row and row.endswith("| not run |")
     assert benchmarks.suite_md([], tmp_path) == []  # no suite results: no section
 
+
+
+def test_per_stage_headroom_shows_where_it_is_made_and_lost():
+    rows = two_camera_rows()
+    # Stages 0-2 (reached, lifted); each camera lifts on its own half, each reaches everywhere.
+    for key, lifted in (("dp_left30", (0, 1)), ("dp_right30", (2, 3))):
+        for item in rows[key]["per_seed"]:
+            item["stages"] = [2 if j in lifted else 1 for j in range(4)]
+        rows[key]["stage_fractions"] = {"reached": 1.0, "lifted": 0.5}
+    h, _ = headroom.headroom(rows)
+    assert h["per_stage"]["reached"] == {"best_fixed": 1.0, "oracle": 1.0}
+    assert h["per_stage"]["lifted"] == {"best_fixed": 0.5, "oracle": 1.0}
+    del rows["dp_right30"]["per_seed"][1]["stages"]  # one seed without stages: not measured
+    assert "per_stage" not in headroom.headroom(rows)[0]

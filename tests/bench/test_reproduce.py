@@ -115,6 +115,10 @@ def first_run(toy: Path) -> dict:
         (one,) = r["per_seed"]
         assert (one["seed"], one["successes"], one["n_episodes"]) == (0, r["successes"], r["n_episodes"])
         assert len(one["outcomes"]) == 2 and sum(one["outcomes"]) == r["successes"]
+        # and each episode's highest stage, which agrees with its success (the last stage).
+        n_stages = len(r["stage_fractions"])
+        assert len(one["stages"]) == 2 and all(0 <= k <= n_stages for k in one["stages"])
+        assert [k == n_stages for k in one["stages"]] == one["outcomes"]
     assert len(md.splitlines()) <= benchmarks.MAX_LINES
     return res
 
