@@ -569,30 +569,28 @@ def run_name(row: Row, seed: int | None) -> str:
     return row.key if not seed else f"{row.key}.seed{seed}"
 
 
-def episode_outcomes(eval_dir: Path) -> list[bool] | None:
-    """Each evaluated episode's success, in seed order, from ``eval_dir/episodes.jsonl`` (what
-    ``cli.py eval`` appends as episodes end); None where it is not there."""
+def episode_field(eval_dir: Path, field: str, cast=bool) -> list | None:
+    """One field of each evaluated episode, in seed order, from ``eval_dir/episodes.jsonl`` (what
+    ``cli.py eval`` appends as episodes end); None where the file is not there."""
     from maeselect.eval.rollout import EPISODES_FILE
 
     path = eval_dir / EPISODES_FILE
     if not path.exists():
         return None
     records = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-    episodes = {int(r["seed"]): bool(r["success"]) for r in records if "seed" in r and "success" in r}
+    episodes = {int(r["seed"]): cast(r[field]) for r in records if "seed" in r and field in r}
     return [episodes[k] for k in sorted(episodes)]
+
+
+def episode_outcomes(eval_dir: Path) -> list[bool] | None:
+    """Each evaluated episode's success, in seed order."""
+    return episode_field(eval_dir, "success", bool)
 
 
 def episode_stages(eval_dir: Path) -> list[int] | None:
     """Each evaluated episode's highest stage reached (``max_reward``: 0 none, k the k-th of the
-    task's stages), in seed order, from ``eval_dir/episodes.jsonl``; None where it is not there."""
-    from maeselect.eval.rollout import EPISODES_FILE
-
-    path = eval_dir / EPISODES_FILE
-    if not path.exists():
-        return None
-    records = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-    episodes = {int(r["seed"]): int(r["max_reward"]) for r in records if "seed" in r and "max_reward" in r}
-    return [episodes[k] for k in sorted(episodes)]
+    task's stages), in seed order."""
+    return episode_field(eval_dir, "max_reward", int)
 
 
 def evaluate(
