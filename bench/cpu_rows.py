@@ -86,7 +86,7 @@ def fit_args(
     methods only)."""
     s = reproduce.size(task)
     work.mkdir(parents=True, exist_ok=True)
-    reproduce.overlay_file(work, "policy_size", s["policy"])
+    reproduce.policy_overlay(work, s, write=True)
     cams = reproduce.task_cameras(task)
     if method.key == "mae_select":
         row_views = None

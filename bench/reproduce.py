@@ -265,6 +265,14 @@ def overlay_file(work: Path, name: str, content: dict) -> Path:
     return path
 
 
+def policy_overlay(work: Path, s: dict, write: bool = False) -> Path:
+    """Size ``s``'s policy overlay in the task folder ``work``, named by its content: two calls of
+    other sizes on one task (a longer budget beside the table) then never read each other's, as
+    they did when every size wrote ``policy_size.yaml`` (a 30-epoch row trained 10)."""
+    name = f"policy_size_{digest(s['policy'])[:8]}"
+    return overlay_file(work, name, s["policy"]) if write else work / f"{name}.yaml"
+
+
 def collect(task: str, work: Path, s: dict, threads: int) -> dict:
     """Collect the demonstrations (``collect`` itself checks an existing folder's settings and extends
     or resumes it); ``already_present`` says the folder held them all before the call."""
@@ -413,7 +421,7 @@ def fit_args(
     seed: int | None = None,
     run_dir: Path | None = None,
 ) -> list[str]:
-    """The ``cli.py fit`` command of ``row``; the size overlay ``work/policy_size.yaml`` must exist.
+    """The ``cli.py fit`` command of ``row``; the size's overlay (:func:`policy_overlay`) must exist.
     ``epochs`` (a wall-clock budget's) replaces the size's max_epochs; ``seed`` (a training seed of
     ``--train-seeds``) the configs' ``seed_everything``; ``run_dir`` the row's run folder."""
     decoder_configs, extra = split_configs(row.args)  # a decoder config goes before the CPU overlay
@@ -427,7 +435,7 @@ def fit_args(
         model += [f"--model.init_args.selector.init_args.{k}={v}" for k, v in s["selector"].items()]
     configs = [f"configs/{task}_{row.method}.yaml", *decoder_configs, "configs/cpu.yaml"]
     return fit_command(
-        [*configs, work / "policy_size.yaml"],
+        [*configs, policy_overlay(work, s)],
         data_dir=work / "data",
         episodes=s["episodes"],
         cameras=s.get("cameras"),
@@ -1022,7 +1030,7 @@ def reproduce(
             if path.exists():  # what a call that held the lock before this one recorded
                 stored = json.loads(path.read_text())
                 results.update({k: stored[k] for k in ("collect", "mae") if k in stored})
-            overlay_file(work, "policy_size", s["policy"])
+            policy_overlay(work, s, write=True)
             got = collect(task, work, s, threads * jobs)
             # keep the wall time of the call that collected, not of a later one that found the data
             kept = results.get("collect", {})

@@ -477,8 +477,15 @@ def test_a_per_task_setting_touches_only_that_tasks_rows(toy):
     # and the row's training command reads it, through the task's policy overlay
     work = toy / "w" / "box_in_cabinet"
     work.mkdir(parents=True)
-    overlay = reproduce.overlay_file(work, "policy_size", cabinet["policy"])
+    overlay = reproduce.policy_overlay(work, cabinet, write=True)
     assert yaml.safe_load(overlay.read_text())["model"]["init_args"]["state_dropout"] == 0.5
+    first = reproduce.plan("box_in_cabinet", ["table1"]).rows[0]
+    assert str(overlay) in reproduce.fit_args("box_in_cabinet", first, work, cabinet, "null")
+    # Another size's overlay (a longer budget) is another file: side by side, neither reads the other's.
+    longer = json.loads(json.dumps(cabinet))
+    longer["policy"]["trainer"]["max_epochs"] = 30
+    assert reproduce.policy_overlay(work, longer, write=True) != overlay
+    assert yaml.safe_load(overlay.read_text())["trainer"] == cabinet["policy"]["trainer"]
 
 
 def test_seed_rows_are_their_twins_with_only_the_training_seed_changed():
