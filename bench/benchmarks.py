@@ -398,11 +398,12 @@ def suite_md(suite: list[dict], folder: Path) -> list[str]:
             "| ceiling |",
             "|---|---|---|---|---|---|---|---|",
         ]
-        for task, t in read_json(path).items():
+        choice = read_json(path)
+        for task, t in choice.items():
             cells = [f"`{task}`", t["role"], str(len(t["cameras"])), *headroom_cells(t)]
             out.append("| " + " | ".join(cells) + " |")
         out.append("")
-        for task, t in read_json(path).items():
+        for task, t in choice.items():
             if by := (t.get("headroom") or {}).get("per_stage"):
                 steps = ", ".join(f"{k} {v['best_fixed']:.0%} → {v['oracle']:.0%}" for k, v in by.items())
                 head = f"`{task}` stage by stage, best fixed camera → oracle (episodes reaching it)"

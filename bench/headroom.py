@@ -30,8 +30,10 @@ import argparse
 import sys
 from pathlib import Path
 
+from bench.benchmarks import current
 from bench.jsonio import atomic_json, read_json
 from bench.paths import RESULTS
+from bench.provenance import give_rows_own_settings
 from maeselect.eval.stats import paired_bootstrap_diff, pool
 from maeselect.sim.registry import task_class
 from maeselect.sim.view_suite import SUITE
@@ -41,9 +43,15 @@ GAP_TARGET = 0.30
 """The headroom issue 46 asks for: oracle minus best fixed camera, pooled over training seeds."""
 
 
+def per_seed_field(row: dict, field: str) -> dict[int, list]:
+    """Training seed -> one per-episode field of a results row's test evaluation (``outcomes``: each
+    success; ``stages``: each highest stage reached), only for the seeds that recorded it."""
+    return {e["seed"]: e[field] for e in row.get("per_seed") or [] if e.get(field) is not None}
+
+
 def outcomes(row: dict) -> dict[int, list[bool]]:
-    """Training seed -> test-episode outcomes of a results row (only seeds that kept outcomes)."""
-    return {e["seed"]: e["outcomes"] for e in row.get("per_seed") or [] if e.get("outcomes") is not None}
+    """Training seed -> test-episode outcomes of a results row."""
+    return per_seed_field(row, "outcomes")
 
 
 def fixed_camera_rows(rows: dict) -> dict[str, dict]:
@@ -58,23 +66,18 @@ def oracle_row(fixed: dict[str, dict]) -> dict[int, list[bool]]:
     return {s: [any(col) for col in zip(*(o[s] for o in per_row), strict=True)] for s in seeds}
 
 
-def stages(row: dict) -> dict[int, list[int]]:
-    """Training seed -> each test episode's highest stage reached (0: none), where recorded."""
-    return {e["seed"]: e["stages"] for e in row.get("per_seed") or [] if e.get("stages") is not None}
-
-
 def per_stage(fixed: dict[str, dict], best: str, names: list[str]) -> dict | None:
     """For each stage, the share of test episodes the best fixed camera brought that far, and the
     share any one-camera policy of the same training seed did (the oracle, stage by stage): where
     the headroom is made and where it is lost. None unless every row recorded its stages."""
-    recorded = [stages(r) for r in fixed.values()]
+    recorded = [per_seed_field(r, "stages") for r in fixed.values()]
     seeds = sorted(set.intersection(*(set(s) for s in recorded)))
     if not seeds or any(set(s) != set(seeds) for s in recorded):
         return None
-    best_stages = stages(fixed[best])
+    best_stages = per_seed_field(fixed[best], "stages")
+    n = sum(len(best_stages[s]) for s in seeds)
     out = {}
     for k, name in enumerate(names, start=1):
-        n = sum(len(best_stages[s]) for s in seeds)
         got = sum(v >= k for s in seeds for v in best_stages[s])
         any_k = sum(max(col) >= k for s in seeds for col in zip(*(r[s] for r in recorded), strict=True))
         out[name] = {"best_fixed": got / n, "oracle": any_k / n}
@@ -115,7 +118,8 @@ def headroom(rows: dict) -> tuple[dict | None, str | None]:
     if not all(r.get("validation") for r in fixed.values()):
         missing = [k for k, r in fixed.items() if not r.get("validation")]
         return None, f"rows without validation-seed evaluations: {missing}"
-    best = max(fixed, key=lambda k: (fixed[k]["validation"]["success_rate"], k))
+    # Ties go to the first row in the file, as reproduce.mark_chosen_on_validation breaks them.
+    best = max(fixed, key=lambda k: fixed[k]["validation"]["success_rate"])
     oracle = oracle_row(fixed)
     out = {
         "train_seeds": next(iter(seeds.values())),
@@ -136,7 +140,12 @@ def headroom(rows: dict) -> tuple[dict | None, str | None]:
 
 def task_summary(task: str, results: dict) -> dict:
     spec = task_class(task)
-    rows = results.get("rows", {})
+    # Rows of older settings are not compared (as in BENCHMARKS.md); a file without a size has none.
+    if "size" in results:
+        give_rows_own_settings(results)  # rows stored under an older digest of the same size stay current
+        rows = current(results)
+    else:
+        rows = results.get("rows", {})
     measured, why = headroom(rows)
     out = {
         "role": "tuning" if spec.role == "tune" else "judged",

@@ -104,3 +104,18 @@ def test_per_stage_headroom_shows_where_it_is_made_and_lost():
     assert h["per_stage"]["lifted"] == {"best_fixed": 0.5, "oracle": 1.0}
     del rows["dp_right30"]["per_seed"][1]["stages"]  # one seed without stages: not measured
     assert "per_stage" not in headroom.headroom(rows)[0]
+
+
+def test_rows_of_other_settings_are_left_out(tmp_path):
+    from bench.provenance import row_settings
+
+    size = {"policy": {"trainer": {"max_epochs": 10}}, "eval": {"episodes": 4}, "episodes": 2, "resnet": {}}
+    rows = two_camera_rows()
+    for r in rows.values():
+        r.update(extra_args=[], epochs=10, settings=row_settings("dp", r["views"], size, (), 10))
+    rows["dp_right30"]["settings"] = "0" * 12  # trained with another size: not comparable
+    (tmp_path / "repro_peek_pick.json").write_text(json.dumps({"rows": rows, "size": size}))
+    headroom.main(["--tasks", "peek_pick", "--results", str(tmp_path)])
+    s = json.loads((tmp_path / "view_choice.json").read_text())["peek_pick"]
+    assert [r["row"] for r in s["rows"]] == ["dp_left30"]
+    assert s["headroom"] is None and "1 one-camera" in s["headroom_missing"]
