@@ -2,11 +2,11 @@
 # Makes the policy scripts/demo.py evaluates beside the one it trains
 # (demo_policy/dp_select_box_in_cabinet.ckpt): DP-Select on box_in_cabinet, a Diffusion Policy per
 # camera (top, left) trained on its camera alone, composed under a fresh viewpoint selector that then
-# trains on closed-loop episodes (credit: what the episode gained after each choice). About an hour
-# on two cores:
+# trains on closed-loop episodes (credit: what the episode gained after each choice). About 25
+# minutes on two cores:
 #   bash demo_policy/make.sh WORK_DIR [COMMIT]
 # WORK_DIR receives the source of COMMIT (default HEAD; a snapshot, so that edits to the checkout
-# during the hour cannot reach the run), the demonstrations, the runs and their logs; the last step
+# during the run cannot reach it), the demonstrations, the runs and their logs; the last step
 # writes demo_policy/dp_select_box_in_cabinet.ckpt of the checkout (weights, EMA weights and
 # statistics; no optimiser state).
 set -euo pipefail

@@ -6,7 +6,7 @@
 4. evaluate 10 episodes in closed loop with active view selection,
 5. evaluate the same way the committed policy of demo_policy/: DP-Select on box_in_cabinet, a
    Diffusion Policy per camera with MAE-Select's viewpoint selector on top, trained once for about
-   an hour on two cores (a policy trained for minutes rarely solves an episode; demo_policy/README.md
+   25 minutes on two cores (a policy trained for minutes rarely solves an episode; demo_policy/README.md
    says why this one is not MAE-Select),
 6. say what came out and where, ending on the video (the chosen camera framed) and the picture of
    the cameras chosen to open.
